@@ -1,0 +1,25 @@
+# The README's commands. Every target sets itself up first, so a clean clone needs nothing by hand.
+PY := .venv/bin/python
+PYTEST_ARGS ?=
+
+.PHONY: setup test demo bench lint fast
+
+setup:
+	@scripts/setup.sh
+
+test: setup
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+fast: setup
+	$(PY) -m pytest -m "not slow and not e2e" $(PYTEST_ARGS)
+
+demo: setup
+	.venv/bin/spherelabel demo
+
+bench: setup
+	.venv/bin/spherelabel bench all --json docs/bench/latest.json
+
+lint: setup
+	$(PY) -m ruff check spherelabel models server workers tests
+	$(PY) -m ruff format --check spherelabel models server workers tests
+	$(PY) -m mypy

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Idempotent setup: system libraries (apt-get when root, else the exact command), .venv, Python deps.
+# Fast when nothing changed: the pip step is skipped while pyproject.toml's hash matches the stamp.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+missing=()
+dpkg -s libusb-1.0-0 >/dev/null 2>&1 || missing+=(libusb-1.0-0)   # open3d links against it
+[ -x /usr/bin/chromium ] || missing+=(chromium)                    # browser tests (Playwright uses it)
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
+    echo "setup: installing system packages: ${missing[*]}"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q "${missing[@]}" >/dev/null \
+      || { apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q "${missing[@]}" >/dev/null; }
+  else
+    echo "setup: missing system packages; run: sudo apt-get install -y ${missing[*]}" >&2
+  fi
+fi
+
+PY=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+stamp=.venv/.spherelabel-setup
+want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  echo "setup: installing Python dependencies into .venv (first run takes a few minutes)"
+  .venv/bin/python -m pip install -q --upgrade pip wheel setuptools
+  if [ "$(uname -m)" = "x86_64" ]; then
+    # The releases this machine keeps on disk; elsewhere pip resolves torch>=2.1 from the index.
+    .venv/bin/python -m pip install -q "torch==2.14.1" "torchvision==0.29.1" \
+      || .venv/bin/python -m pip install -q torch torchvision
+  fi
+  .venv/bin/python -m pip install -q -e ".[dev]"
+  echo "$want" > "$stamp"
+fi
