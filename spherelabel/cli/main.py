@@ -18,6 +18,7 @@ from ..errors import SphereLabelError
 
 COMMAND_MODULES: list[str] = [
     # one line per module that registers subcommands; keep sorted
+    "spherelabel.cli.io_commands",
 ]
 
 

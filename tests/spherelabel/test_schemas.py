@@ -48,7 +48,17 @@ def test_semantickitti_mapping() -> None:
     raw = np.array([0, 10, 40, 50, 70, 71, 80, 99, 1234], dtype=np.uint32)
     mapped = schema.map_source(raw)
     names = [schema.names[i] if i != UNLABELLED else None for i in mapped]
-    assert names == [None, "Vehicle", "Ground", "Building", "Vegetation", "Trunk", "Pole", "Other", None]
+    assert names == [
+        None,
+        "Vehicle",
+        "Ground",
+        "Building",
+        "Vegetation",
+        "Trunk",
+        "Pole",
+        "Other",
+        None,
+    ]
 
 
 def test_check_labels_rejects_ids_outside_schema() -> None:
@@ -77,8 +87,11 @@ def test_user_schema_toml_and_yaml(tmp_path: Path) -> None:
     ("body", "match"),
     [
         ('name = "x"\n[[classes]]\nid = 0\nname = "Void"\ncolor = "red"\n', "classes"),
-        ('name = "x"\n[[classes]]\nid = 0\nname="a"\ncolor="#000000"\n[[classes]]\nid = 2\nname="b"\n'
-         'color="#000000"\n', "without gaps"),
+        (
+            'name = "x"\n[[classes]]\nid = 0\nname="a"\ncolor="#000000"\n[[classes]]\nid = 2\nname="b"\n'
+            'color="#000000"\n',
+            "without gaps",
+        ),
         ("this is = not [toml", "cannot parse"),
     ],
 )

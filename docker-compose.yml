@@ -1,0 +1,77 @@
+# SphereLabel scaled out: PostgreSQL + Redis, the API server, workers and the 3D viewer on one data volume.
+# Settings come from .env (see .env.example). GPU workers: `docker compose --profile gpu up`.
+x-app: &app
+  build: .
+  image: spherelabel:latest
+  env_file: .env
+  environment:
+    SPHERELABEL_DATA_DIR: /data
+    SPHERELABEL_DATABASE_URL: postgresql+psycopg://spherelabel:spherelabel@postgres:5432/spherelabel
+    SPHERELABEL_QUEUE_URL: redis://redis:6379/0
+  volumes:
+    - data:/data
+  depends_on:
+    postgres:
+      condition: service_healthy
+    redis:
+      condition: service_healthy
+
+services:
+  postgres:
+    image: postgres:16
+    environment:
+      POSTGRES_USER: spherelabel
+      POSTGRES_PASSWORD: spherelabel
+      POSTGRES_DB: spherelabel
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD", "pg_isready", "-U", "spherelabel"]
+      interval: 5s
+      retries: 10
+
+  redis:
+    image: redis:7
+    command: ["redis-server", "--appendonly", "yes"]
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      retries: 10
+
+  server:
+    <<: *app
+    command: ["spherelabel", "serve", "--host", "0.0.0.0", "--port", "8000"]
+    ports:
+      - "8000:8000"
+    healthcheck:
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8000/api/v1/health"]
+      interval: 10s
+      retries: 6
+
+  worker:
+    <<: *app
+    command: ["spherelabel", "worker", "--concurrency", "2"]
+    deploy:
+      replicas: 1
+
+  worker-gpu:
+    <<: *app
+    profiles: ["gpu"]
+    command: ["spherelabel", "worker", "--concurrency", "1", "--device", "cuda:0"]
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+
+  viewer:
+    <<: *app
+    command: ["spherelabel", "viewer", "--host", "0.0.0.0", "--port", "8080"]
+    ports:
+      - "8080:8080"
+
+volumes:
+  data:
+  pgdata:

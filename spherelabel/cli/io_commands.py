@@ -1,0 +1,140 @@
+"""``spherelabel info`` (what a scan file holds) and ``spherelabel bench io`` (reader speed)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+DEFAULT_LAZ = Path("../shared/data/tls/rtls_riegl_vz400i_single_scan.laz")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "info",
+        help="show what a scan file holds: points, fields, extent, pose, the default grid",
+        description=(
+            "Read a scan file and print, per scan: point count, fields, bounding box, range and "
+            "zenith statistics in the scanner frame, the pose, and the grid the default spherical "
+            "projection would give (0.25°, zenith 45–180°). Bad input exits 2."
+        ),
+    )
+    p.add_argument(
+        "file", type=Path, help="scan file (PLY, LAS/LAZ, E57, PTX, txt, bin, NPZ, xyz/csv)"
+    )
+    p.add_argument("--format", dest="fmt", metavar="F", help="format name instead of detecting it")
+    p.add_argument("--schema", metavar="S", help="class schema of the labels (name or file)")
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON instead")
+    p.set_defaults(func=run_info)
+
+
+def register_bench(bench_subparsers: Any) -> None:
+    p = bench_subparsers.add_parser(
+        "io",
+        help="read/write time of spherelabel.io vs bare laspy/plyfile",
+        description=(
+            "Times spherelabel.io against laspy.read and plyfile.PlyData.read (+ building the same "
+            "numpy arrays) on a real LAZ scan and a synthetic binary PLY; medians and ratios."
+        ),
+    )
+    p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON here")
+    p.add_argument(
+        "--laz", type=Path, default=DEFAULT_LAZ, help=f"LAZ scan (default {DEFAULT_LAZ})"
+    )
+    p.add_argument(
+        "--ply-points", type=int, default=800_000, metavar="N", help="synthetic PLY size"
+    )
+    p.add_argument("--repeat", type=int, default=5, metavar="K", help="runs per case (median)")
+    p.set_defaults(func=run_bench)
+
+
+def _fmt_stats(stats: dict[str, float], unit: str) -> str:
+    if not stats:
+        return "-"
+    keys = ("min", "median", "p99", "max")
+    return "  ".join(f"{k} {stats[k]:.2f}{unit}" for k in keys)
+
+
+def _pose_lines(info: dict[str, Any]) -> list[str]:
+    if info["pose_is_identity"]:
+        return ["identity (scanner at the world origin, axes as the file's)"]
+    t = info["scanner_position"]
+    rows = [" ".join(f"{v:9.5f}" for v in row[:3]) for row in info["pose"][:3]]
+    return [f"scanner at ({t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}); rotation rows:"] + [
+        f"  {r}" for r in rows
+    ]
+
+
+def format_info(info: dict[str, Any], index: int, count: int) -> str:
+    """The human-readable block of one scan of ``spherelabel info``."""
+    lines = [f"scan {info['name']} ({index + 1} of {count})"]
+
+    def row(key: str, value: str) -> None:
+        lines.append(f"  {key:<12}{value}")
+
+    row(
+        "points",
+        f"{info['points']:,} (in file {info['points_in_file']:,}, "
+        f"dropped non-finite {info['dropped_non_finite']:,})",
+    )
+    row("fields", ", ".join(f"{k} {v}" for k, v in info["fields"].items()))
+    labels = info["labels"]
+    if labels is None:
+        row("labels", "none")
+    else:
+        classes = "; ".join(f"{k} {v:,}" for k, v in labels["classes"].items())
+        row(
+            "labels",
+            f"schema {labels['schema']}: {classes or '-'}; not labelled {labels['unlabelled']:,}",
+        )
+    lo, hi = info["bbox_min"], info["bbox_max"]
+    row("bbox (m)", "   ".join(f"{a} {lo[i]:.3f} .. {hi[i]:.3f}" for i, a in enumerate("xyz")))
+    row("offset", " ".join(f"{v:.3f}" for v in info["offset"]))
+    pose = _pose_lines(info)
+    row("pose", pose[0])
+    lines += [f"  {'':<12}{extra}" for extra in pose[1:]]
+    row("range", _fmt_stats(info["range_m"], " m"))
+    row("zenith", _fmt_stats(info["zenith_deg"], "°"))
+    g = info["grid"]
+    h, w = g["shape"]
+    row(
+        "grid",
+        f"{g['step_v_deg']}° × {g['step_h_deg']}°, "
+        f"zenith {g['zenith_min_deg']:g}–{g['zenith_max_deg']:g}° -> {h} × {w} "
+        f"({g['pixels']:,} pixels); {100 * g['fraction_inside']:.1f}% of points inside",
+    )
+    if info["crs"]:
+        row("crs", info["crs"][:100])
+    for note in info["notes"]:
+        row("note", note)
+    return "\n".join(lines)
+
+
+def run_info(args: argparse.Namespace) -> int:
+    from ..io import detect_format, read_scans
+    from ..io.summary import summarize
+
+    scans = read_scans(args.file, fmt=args.fmt, schema=args.schema)
+    fmt = args.fmt or detect_format(args.file)
+    infos = [summarize(scan) for scan in scans]
+    if args.json:
+        json.dump({"file": str(args.file), "format": fmt, "scans": infos}, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    size = args.file.stat().st_size
+    print(f"file {args.file} (format {fmt}, {size / 2**20:.1f} MiB, {len(scans)} scan(s))")
+    for i, info in enumerate(infos):
+        print(format_info(info, i, len(infos)))
+    return 0
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    from ..bench.io_bench import run_io_bench
+
+    table = run_io_bench(
+        laz=args.laz, ply_points=args.ply_points, repeat=args.repeat, json_path=args.json
+    )
+    print(table)
+    return 0

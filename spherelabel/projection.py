@@ -1,0 +1,224 @@
+"""Spherical (equirectangular) projection of a scan onto a zenith × azimuth grid.
+
+For a point (x, y, z) in the scanner frame (paper, Stage 1):
+
+    θ = arccos(z / r),   φ = atan2(y, x) mod 2π,
+    i = ⌊(θ − θmin) / Δθ⌋,   j = ⌊((φ − φ0) mod 2π) / Δφ⌋.
+
+Conventions
+- Rows grow with the zenith angle (row 0 looks up), columns with the azimuth from
+  ``azimuth_origin_deg``, counter-clockwise seen from above (atan2 order).
+- The zenith range is closed, [θmin, θmax]: θ = θmax falls in the last row (the nadir of a full
+  0–180° grid is inside). Points outside it, at r = 0 or non-finite, are flagged
+  (``inside`` False, ``pixel`` -1) and never clipped into a border row.
+- Azimuth is periodic: φ that rounds to exactly 2π after the mod maps to column 0, never W, and
+  column 0 neighbours column W−1 (``wrap_columns``).
+- ``inverted=True`` is a scanner mounted upside down: the zenith is measured from −z
+  (θ = arccos(−z / r)); the azimuth is unchanged, so the image is the upright one seen through a
+  mirror in the horizontal plane.
+- Each pixel keeps every point that falls in it, ordered by range: the nearest is the winner
+  (rank 0), ties broken by the lower point index so the result is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numba as nb
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import ConfigError
+
+
+class GridParams(BaseModel):
+    """The spherical grid. Defaults: 0.25° steps over zenith 45–180° → 540 × 1440 (paper)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    step_v_deg: float = Field(0.25, gt=0, le=90, description="zenith step Δθ (degrees)")
+    step_h_deg: float = Field(0.25, gt=0, le=180, description="azimuth step Δφ (degrees)")
+    zenith_min_deg: float = Field(45.0, ge=0, lt=180, description="θmin (degrees from +z)")
+    zenith_max_deg: float = Field(180.0, gt=0, le=180, description="θmax (degrees from +z)")
+    azimuth_origin_deg: float = Field(0.0, ge=-360, le=360, description="φ of column 0's left edge")
+    inverted: bool = Field(False, description="scanner upside down: zenith measured from -z")
+
+    @model_validator(mode="after")
+    def _check(self) -> GridParams:
+        if self.zenith_max_deg <= self.zenith_min_deg:
+            raise ValueError("zenith_max_deg must be larger than zenith_min_deg")
+        cols = 360.0 / self.step_h_deg
+        if abs(cols - round(cols)) > 1e-6:
+            raise ValueError("step_h_deg must divide 360 (the azimuth wraps around)")
+        return self
+
+    @classmethod
+    def parse(cls, data: dict[str, Any], *, source: str | None = None) -> GridParams:
+        """Validate a config mapping; bad values raise ConfigError (one line for the user)."""
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            where = ".".join(str(p) for p in first["loc"]) or "grid"
+            raise ConfigError(f"grid {where}: {first['msg']}", path=source) from None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W): rows cover the zenith range (last partial step included), columns 360°."""
+        rows = (self.zenith_max_deg - self.zenith_min_deg) / self.step_v_deg
+        h = max(1, math.ceil(rows - 1e-9))
+        return h, int(round(360.0 / self.step_h_deg))
+
+
+@dataclass
+class Projection:
+    """Both index maps of one scan on one grid.
+
+    Attributes:
+        winner: (H, W) int64 index of the nearest point in each pixel; -1 = no point.
+        pixel: (N, 2) int32 (row, col) of each point; -1 where outside the grid.
+        inside: (N,) bool, False for points outside the zenith range, at r = 0 or non-finite.
+        rank: (N,) int32 position of the point in its pixel by range (0 = winner); -1 outside.
+        density: (H, W) int32 number of points per pixel.
+        range_m: (N,) float32 distance to the scanner (every point, inside or not; NaN if non-finite).
+        winner_range: (H, W) float32 range of the winner; 0 where no point.
+        grid: the grid used.
+    """
+
+    winner: np.ndarray
+    pixel: np.ndarray
+    inside: np.ndarray
+    rank: np.ndarray
+    density: np.ndarray
+    range_m: np.ndarray
+    winner_range: np.ndarray
+    grid: GridParams
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.grid.shape
+
+    @property
+    def outside_count(self) -> int:
+        return int(len(self.inside) - np.count_nonzero(self.inside))
+
+
+def angles(xyz: np.ndarray, grid: GridParams | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Zenith θ and azimuth φ (radians, float64) of (N, 3) scanner-frame points.
+
+    θ in [0, π] (from −z when ``grid.inverted``), NaN at r = 0 or for non-finite points;
+    φ = atan2(y, x) mod 2π in [0, 2π) (raw, before the grid's azimuth origin).
+    """
+    p = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    r = np.sqrt(np.einsum("ij,ij->i", p, p))
+    z = -p[:, 2] if grid is not None and grid.inverted else p[:, 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        theta = np.arccos(np.clip(z / r, -1.0, 1.0))
+    theta[~(r > 0)] = np.nan
+    phi = np.mod(np.arctan2(p[:, 1], p[:, 0]), 2 * np.pi)
+    phi[phi >= 2 * np.pi] = 0.0  # mod of a tiny negative number rounds to 2π
+    return theta, phi
+
+
+def pixel_of(
+    theta: np.ndarray, phi: np.ndarray, grid: GridParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """(row, col) int32 of zenith/azimuth angles (radians); both -1 where outside the grid.
+
+    ``phi`` is the raw azimuth (as ``angles`` returns it); the grid's origin is applied here.
+    """
+    h, w = grid.shape
+    th = np.asarray(theta, dtype=np.float64)
+    dv = math.radians(grid.step_v_deg)
+    t0 = math.radians(grid.zenith_min_deg)
+    t1 = math.radians(grid.zenith_max_deg)
+    with np.errstate(invalid="ignore"):
+        ok = (th >= t0) & (th <= t1)
+        row = np.floor((th - t0) / dv)
+    row = np.where(ok, np.minimum(row, h - 1), -1).astype(np.int32)
+    rel = np.mod(np.asarray(phi, dtype=np.float64) - math.radians(grid.azimuth_origin_deg), 2 * np.pi)
+    col = np.floor(rel / math.radians(grid.step_h_deg))
+    col = np.where(col >= w, 0, col)  # φ rounding to 2π belongs to column 0
+    col = np.where(ok & np.isfinite(col), col, -1).astype(np.int32)
+    return row, col
+
+
+def pixel_angles(
+    row: np.ndarray, col: np.ndarray, grid: GridParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Zenith and raw azimuth (radians, float64) of pixel centres; columns wrap modulo W."""
+    _, w = grid.shape
+    theta = math.radians(grid.zenith_min_deg) + (np.asarray(row) + 0.5) * math.radians(
+        grid.step_v_deg
+    )
+    c = np.mod(np.asarray(col), w) + 0.5
+    phi = np.mod(math.radians(grid.azimuth_origin_deg) + c * math.radians(grid.step_h_deg), 2 * np.pi)
+    return theta, phi
+
+
+def wrap_columns(col: np.ndarray, width: int) -> np.ndarray:
+    """Column indices taken modulo ``width``: column -1 is W−1, column W is 0 (periodic azimuth)."""
+    return np.mod(col, width)
+
+
+def project(xyz: np.ndarray, grid: GridParams | None = None) -> Projection:
+    """Project (N, 3) float32 scanner-frame points onto ``grid`` (default GridParams())."""
+    grid = grid or GridParams()
+    h, w = grid.shape
+    pts = np.asarray(xyz, dtype=np.float32).reshape(-1, 3)
+    theta, phi = angles(pts, grid)
+    row, col = pixel_of(theta, phi, grid)
+    inside = row >= 0
+    range_m = np.sqrt(np.einsum("ij,ij->i", pts.astype(np.float64), pts.astype(np.float64)))
+    range_m = range_m.astype(np.float32)
+    flat = np.where(inside, row.astype(np.int64) * w + col, -1)
+    density = np.bincount(flat[inside], minlength=h * w).astype(np.int32)
+    winner, rank = _rank_in_pixels(flat, range_m, density)
+    winner_range = np.zeros(h * w, dtype=np.float32)
+    has = winner >= 0
+    winner_range[has] = range_m[winner[has]]
+    return Projection(
+        winner=winner.reshape(h, w),
+        pixel=np.stack([row, col], axis=1),
+        inside=inside,
+        rank=rank,
+        density=density.reshape(h, w),
+        range_m=range_m,
+        winner_range=winner_range.reshape(h, w),
+        grid=grid,
+    )
+
+
+@nb.njit(cache=True)
+def _rank_in_pixels(
+    flat: np.ndarray, range_m: np.ndarray, density: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Counting sort of points by pixel, then by (range, index) within each pixel: O(N)."""
+    n = flat.shape[0]
+    npix = density.shape[0]
+    start = np.zeros(npix + 1, dtype=np.int64)
+    for p in range(npix):
+        start[p + 1] = start[p] + density[p]
+    fill = start[:-1].copy()
+    order = np.empty(start[npix], dtype=np.int64)
+    for i in range(n):  # ascending i keeps each pixel's points in index order
+        p = flat[i]
+        if p >= 0:
+            order[fill[p]] = i
+            fill[p] += 1
+    winner = np.full(npix, -1, dtype=np.int64)
+    rank = np.full(n, -1, dtype=np.int32)
+    for p in range(npix):
+        a, b = start[p], start[p + 1]
+        if b - a > 1:
+            # stable sort by range keeps the index order among equal ranges
+            seg = order[a:b]
+            key = range_m[seg]
+            order[a:b] = seg[np.argsort(key, kind="mergesort")]
+        for k in range(a, b):
+            rank[order[k]] = k - a
+        if b > a:
+            winner[p] = order[a]
+    return winner, rank
