@@ -19,6 +19,7 @@ from ..errors import SphereLabelError
 COMMAND_MODULES: list[str] = [
     # one line per module that registers subcommands; keep sorted
     "spherelabel.cli.io_commands",
+    "spherelabel.cli.project",
 ]
 
 

@@ -1,0 +1,198 @@
+"""The projected-scan folder that ``spherelabel project`` writes and training reads.
+
+Layout of one folder (one scan on one grid):
+
+    cube.npy          (C, H, W) float32 feature cube (channels named in the manifest)
+    winner.npy        (H, W) int64 index of each pixel's nearest point; -1 = no point
+    pixel.npy         (N, 2) int32 (row, col) of each point; -1 = outside the grid
+    density.npy       (H, W) int32 points per pixel
+    range.npy         (H, W) float32 range of the winning point (m); 0 = no point
+    labels.png        (H, W) uint8 ground-truth class ids of the winning point; 0 = Void where no
+                      point, 255 = not labelled (only when the scan has labels)
+    correlation.json  Pearson correlation of the channels over valid pixels
+    previews/         <stack>.png per stack, <channel>.png per map, density.png, labels.png
+    manifest.json     every parameter that made the cube; written last
+
+Every file is written atomically; ``manifest.json`` is removed first and written last, so a folder
+with a manifest is complete.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ScanReadError
+from .io.atomic import atomic_output
+from .maps import CUBE_FORMAT, FeatureCube, correlation, density_map
+from .projection import Projection
+from .render import (
+    colormap_lut,
+    map_indices,
+    read_png,
+    render_labels,
+    render_stack,
+    write_png,
+)
+from .stacks import resolve
+
+MANIFEST = "manifest.json"
+ARRAYS = ("cube", "winner", "pixel", "density", "range")
+
+
+@dataclass
+class ProjectedScan:
+    """A loaded project folder (arrays as documented in the module docstring)."""
+
+    cube: FeatureCube
+    manifest: dict[str, Any]
+    winner: np.ndarray
+    pixel: np.ndarray
+    density: np.ndarray
+    range: np.ndarray
+    labels: np.ndarray | None
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(H, W) bool, True where the pixel has a point."""
+        return self.winner >= 0
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    with atomic_output(path) as fh:
+        np.save(fh, array, allow_pickle=False)
+
+
+def _save_json(path: Path, data: dict[str, Any]) -> None:
+    with atomic_output(path) as fh:
+        fh.write(json.dumps(data, indent=2).encode("utf-8"))
+
+
+def write_previews(
+    folder: Path,
+    cube: FeatureCube,
+    projection: Projection,
+    *,
+    labels: np.ndarray | None = None,
+    palette: np.ndarray | None = None,
+) -> list[str]:
+    """PNG previews: each stack as RGB panels, each channel with plasma, density, labels."""
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name in cube.manifest["stacks"]:
+        raw = resolve(name).is_raw
+        write_png(folder / f"{name}.png", render_stack(cube.stack(name), cube.valid, normalise=raw))
+        written.append(f"{name}.png")
+    plasma = colormap_lut("plasma")
+    maps = {name: cube.channel(name) for name in cube.channels}
+    maps["density"] = density_map(projection)
+    for name, values in maps.items():
+        write_png(folder / f"{name}.png", map_indices(values, cube.valid), palette=plasma)
+        written.append(f"{name}.png")
+    if labels is not None and palette is not None:
+        write_png(folder / "labels.png", render_labels(labels, palette))
+        written.append("labels.png")
+    return written
+
+
+def save_projected(
+    directory: str | Path,
+    cube: FeatureCube,
+    projection: Projection,
+    *,
+    labels: np.ndarray | None = None,
+    palette: np.ndarray | None = None,
+    previews: bool = True,
+) -> Path:
+    """Write one projected scan into ``directory`` (created if needed); returns the folder.
+
+    Args:
+        cube: the feature cube (its manifest is extended with the files written).
+        projection: the projection the cube was built on.
+        labels: (H, W) uint8 ground-truth mask (``maps.label_mask``) or None.
+        palette: (256, 3) uint8 class colours for the labels preview (schema ``palette()``).
+        previews: also write previews/*.png.
+    """
+    folder = Path(directory)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / MANIFEST).unlink(missing_ok=True)
+    arrays = {
+        "cube": cube.data,
+        "winner": projection.winner,
+        "pixel": projection.pixel,
+        "density": projection.density,
+        "range": projection.winner_range,
+    }
+    files: dict[str, Any] = {}
+    for name, array in arrays.items():
+        _save_npy(folder / f"{name}.npy", array)
+        files[f"{name}.npy"] = {"shape": list(array.shape), "dtype": str(array.dtype)}
+    if labels is not None:
+        if labels.shape != projection.winner.shape or labels.dtype != np.uint8:
+            raise ScanReadError(f"label mask must be {projection.winner.shape} uint8")
+        write_png(folder / "labels.png", labels)
+        files["labels.png"] = {"shape": list(labels.shape), "dtype": "uint8"}
+    corr = correlation(cube)
+    _save_json(folder / "correlation.json", {"channels": cube.channels, "matrix": corr.tolist()})
+    files["correlation.json"] = {}
+    if previews:
+        names = write_previews(
+            folder / "previews", cube, projection, labels=labels, palette=palette
+        )
+        files.update({f"previews/{n}": {} for n in names})
+    _save_json(folder / MANIFEST, {**cube.manifest, "files": files})
+    return folder
+
+
+def load_projected(directory: str | Path, *, mmap: bool = False) -> ProjectedScan:
+    """Read a folder written by ``save_projected``; ScanReadError if incomplete or inconsistent.
+
+    ``mmap`` maps cube.npy read-only instead of reading it (large cubes, training loaders).
+    """
+    folder = Path(directory)
+    manifest_path = folder / MANIFEST
+    if not manifest_path.is_file():
+        raise ScanReadError(
+            "not a complete projected-scan folder (no manifest.json)",
+            path=folder,
+            hint="run `spherelabel project FILE --out DIR` again",
+        )
+    try:
+        manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ScanReadError(f"unreadable manifest: {exc}", path=manifest_path) from exc
+    if manifest.get("format") != CUBE_FORMAT:
+        raise ScanReadError(
+            f"manifest format {manifest.get('format')!r}, expected {CUBE_FORMAT}",
+            path=manifest_path,
+        )
+    arrays: dict[str, np.ndarray] = {}
+    for name in ARRAYS:
+        path = folder / f"{name}.npy"
+        try:
+            arrays[name] = np.load(
+                path, mmap_mode="r" if mmap and name == "cube" else None, allow_pickle=False
+            )
+        except (OSError, ValueError) as exc:
+            raise ScanReadError(f"cannot read {path.name}: {exc}", path=folder) from exc
+        expected = manifest.get("files", {}).get(f"{name}.npy", {}).get("shape")
+        if list(arrays[name].shape) != expected:
+            raise ScanReadError(
+                f"{path.name} has shape {arrays[name].shape}, manifest says {expected}", path=folder
+            )
+    labels = read_png(folder / "labels.png") if "labels.png" in manifest.get("files", {}) else None
+    winner = arrays["winner"]
+    cube = FeatureCube(arrays["cube"], list(manifest["channels"]), winner >= 0, manifest)
+    return ProjectedScan(
+        cube=cube,
+        manifest=manifest,
+        winner=winner,
+        pixel=arrays["pixel"],
+        density=arrays["density"],
+        range=arrays["range"],
+        labels=labels,
+    )
