@@ -70,7 +70,9 @@ class Scan:
                 raise err(f"{key} has {len(arr)} values for {n} points", path=self.source)
         for key, arr in self.fields.items():
             if len(arr) != n:
-                raise ScanReadError(f"field {key} has {len(arr)} values for {n} points", path=self.source)
+                raise ScanReadError(
+                    f"field {key} has {len(arr)} values for {n} points", path=self.source
+                )
 
     def __len__(self) -> int:
         return len(self.xyz)

@@ -111,7 +111,9 @@ class ClassSchema(BaseModel):
 
 def builtin_schema_names() -> list[str]:
     folder = resources.files("spherelabel") / "configs" / "schemas"
-    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml"))
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
 
 
 def _parse(text: str, suffix: str, origin: str) -> ClassSchema:
@@ -126,7 +128,9 @@ def _parse(text: str, suffix: str, origin: str) -> ClassSchema:
     except ValidationError as exc:
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first["loc"])
-        raise ConfigError(f"invalid class schema at {where or 'top'}: {first['msg']}", path=origin) from exc
+        raise ConfigError(
+            f"invalid class schema at {where or 'top'}: {first['msg']}", path=origin
+        ) from exc
 
 
 @lru_cache(maxsize=32)

@@ -20,6 +20,7 @@ COMMAND_MODULES: list[str] = [
     # one line per module that registers subcommands; keep sorted
     "spherelabel.cli.io_commands",
     "spherelabel.cli.project",
+    "spherelabel.cli.synth",
 ]
 
 
@@ -34,7 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="spherelabel", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version="spherelabel 0.1.0")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
-    bench = sub.add_parser("bench", help="run a benchmark: JSON out, table appended to docs/benchmarks.md")
+    bench = sub.add_parser(
+        "bench", help="run a benchmark: JSON out, table appended to docs/benchmarks.md"
+    )
     bench_sub = bench.add_subparsers(dest="bench", required=True, parser_class=OneLineParser)
     for name in COMMAND_MODULES:
         module = importlib.import_module(name)

@@ -17,6 +17,12 @@ from typing import BinaryIO
 from ..errors import SphereLabelError
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def atomic_output(path: Path) -> Iterator[BinaryIO]:
     """Yield a binary file handle whose content replaces ``path`` only if the block succeeds."""
@@ -31,6 +37,7 @@ def atomic_output(path: Path) -> Iterator[BinaryIO]:
         raise SphereLabelError(f"cannot write: {exc.strerror}", path=path) from exc
     tmp = Path(tmp_name)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; a written scan gets the usual mode
         with os.fdopen(fd, "wb") as fh:
             yield fh
             fh.flush()
