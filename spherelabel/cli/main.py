@@ -21,6 +21,7 @@ COMMAND_MODULES: list[str] = [
     "spherelabel.cli.io_commands",
     "spherelabel.cli.project",
     "spherelabel.cli.synth",
+    "workers.demo",
 ]
 
 
