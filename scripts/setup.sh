@@ -32,3 +32,12 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install -q -e ".[dev]"
   echo "$want" > "$stamp"
 fi
+
+# Type checker for the static frontend (tests/frontend/test_typecheck.py); the app needs no Node.js.
+if command -v npm >/dev/null; then
+  lock=frontend/node_modules/.package-lock.json
+  if [ ! -x frontend/node_modules/.bin/tsc ] || [ frontend/package-lock.json -nt "$lock" ]; then
+    echo "setup: installing the frontend type checker (npm ci in frontend/)"
+    (cd frontend && { npm ci --no-audit --no-fund -q || npm install --no-audit --no-fund -q typescript@5; })
+  fi
+fi

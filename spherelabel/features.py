@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -59,7 +60,7 @@ class FeatureParams(BaseModel):
     r_min: float = Field(0.02, gt=0, description="adaptive: smallest radius (m)")
     r_max: float = Field(0.3, gt=0, description="adaptive: largest radius (m)")
     min_neighbors: int = Field(3, ge=3, description="fewer neighbours (self included): NaN + flag")
-    tile_points: int = Field(1_000_000, ge=1000, description="core points per tile at most")
+    tile_points: int = Field(2_000_000, ge=1000, description="core points per tile at most")
 
     @model_validator(mode="after")
     def _check(self) -> FeatureParams:
@@ -81,7 +82,8 @@ class PointFeatures:
 
     Attributes:
         normals: (N, 3) float32 unit normals oriented toward the scanner; NaN where invalid.
-        eigenvalues: (N, 3) float32 ascending λ1 <= λ2 <= λ3 (1/(N−1) covariance); NaN where invalid.
+        eigenvalues: (N, 3) float32 ascending λ1 <= λ2 <= λ3 of the 1/(N−1) covariance; NaN where
+            invalid.
         neighbor_count: (N,) int32 neighbours used, the point itself included.
         valid: (N,) bool, False where too few neighbours or a degenerate neighbourhood.
         radius: (N,) float32 radius used (the adaptive r_i, or the fixed radius).
@@ -124,9 +126,16 @@ class PointFeatures:
         return {name: self.descriptor(name) for name in DESCRIPTORS}
 
     def cap(self) -> np.ndarray:
-        """(N, 3) float32 the paper's C.A.P: κ = λ1/Σλ, A = (λ3−λ2)/λ3 (= linearity), P = (λ2−λ1)/λ3."""
+        """(N, 3) float32 the paper's C.A.P: κ = λ1/Σλ, A = (λ3−λ2)/λ3, P = (λ2−λ1)/λ3.
+
+        The paper calls A "anisotropy"; it is the usual linearity (see the module docstring).
+        """
         return np.stack(
-            [self.descriptor("curvature"), self.descriptor("linearity"), self.descriptor("planarity")],
+            [
+                self.descriptor("curvature"),
+                self.descriptor("linearity"),
+                self.descriptor("planarity"),
+            ],
             axis=1,
         )
 
@@ -187,14 +196,21 @@ def _tile_features(
     out_cnt = np.zeros(m, dtype=np.int32)
     out_rad = np.zeros(m, dtype=np.float32)
     chunks = np.array_split(groups, max(1, min(16, len(groups) // 256)))
-    for i, chunk in enumerate(chunks):
-        feature_kernel(
-            index.points, key, index.lo, index.hi, index.n_leaves, query, chunk,
-            heap_k, params.max_neighbors, params.search_radius**2, params.adaptive, params.k,
-            params.scale, params.r_min, params.r_max, params.min_neighbors,
-            out_eig, out_nrm, out_cnt, out_rad,
-        )  # fmt: skip
-        progress((i + 1) / len(chunks), "normals and eigenvalues")
+    threads = nb.get_num_threads()
+    # chunk size 1: work units are handed out one at a time, so a thread paused by the OS (these
+    # machines are shared) does not hold the others up
+    previous = nb.set_parallel_chunksize(1)
+    try:
+        for i, chunk in enumerate(chunks):
+            feature_kernel(
+                index.points, key, index.lo, index.hi, index.n_leaves, query, chunk,
+                heap_k, params.max_neighbors, params.search_radius**2, params.adaptive, params.k,
+                params.scale, params.r_min, params.r_max, params.min_neighbors,
+                out_eig, out_nrm, out_cnt, out_rad, max(1, min(len(chunk), 16 * threads)),
+            )  # fmt: skip
+            progress((i + 1) / len(chunks), "normals and eigenvalues")
+    finally:
+        nb.set_parallel_chunksize(previous)
     rows = ids[index.order[query]]
     eig[rows] = out_eig[query]
     nrm[rows] = out_nrm[query]

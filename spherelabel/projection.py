@@ -82,7 +82,8 @@ class Projection:
         inside: (N,) bool, False for points outside the zenith range, at r = 0 or non-finite.
         rank: (N,) int32 position of the point in its pixel by range (0 = winner); -1 outside.
         density: (H, W) int32 number of points per pixel.
-        range_m: (N,) float32 distance to the scanner (every point, inside or not; NaN if non-finite).
+        range_m: (N,) float32 distance to the scanner (every point, inside or not; NaN when
+            non-finite).
         winner_range: (H, W) float32 range of the winner; 0 where no point.
         grid: the grid used.
     """
@@ -105,44 +106,120 @@ class Projection:
         return int(len(self.inside) - np.count_nonzero(self.inside))
 
 
+@nb.njit(cache=True, inline="always")
+def _angles_of(x: float, y: float, z: float, inverted: bool) -> tuple[float, float]:
+    r = math.sqrt(x * x + y * y + z * z)
+    theta = math.acos(min(max((-z if inverted else z) / r, -1.0), 1.0)) if r > 0 else math.nan
+    phi = math.atan2(y, x) % (2 * math.pi)
+    if phi >= 2 * math.pi:  # the mod of a tiny negative angle rounds up to 2π
+        phi = 0.0
+    return theta, phi
+
+
+@nb.njit(cache=True, inline="always")
+def _pixel_from_angles(
+    theta: float, phi: float, t0: float, t1: float, dv: float, h: int, a0: float, dh: float, w: int
+) -> tuple[int, int]:
+    if not (theta >= t0 and theta <= t1):  # also False for NaN
+        return -1, -1
+    row = min(int(math.floor((theta - t0) / dv)), h - 1)
+    col = int(math.floor(((phi - a0) % (2 * math.pi)) / dh))
+    if col >= w:  # φ rounding up to 2π belongs to column 0
+        col = 0
+    return row, col
+
+
+@nb.njit(cache=True, parallel=True)
+def _angles_kernel(xyz: np.ndarray, inverted: bool) -> tuple[np.ndarray, np.ndarray]:
+    n = xyz.shape[0]
+    theta = np.empty(n, dtype=np.float64)
+    phi = np.empty(n, dtype=np.float64)
+    for i in nb.prange(n):
+        x, y, z = np.float64(xyz[i, 0]), np.float64(xyz[i, 1]), np.float64(xyz[i, 2])
+        theta[i], phi[i] = _angles_of(x, y, z, inverted)
+    return theta, phi
+
+
+@nb.njit(cache=True, parallel=True)
+def _pixel_kernel(
+    theta: np.ndarray,
+    phi: np.ndarray,
+    t0: float,
+    t1: float,
+    dv: float,
+    h: int,
+    a0: float,
+    dh: float,
+    w: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    n = theta.shape[0]
+    row = np.empty(n, dtype=np.int32)
+    col = np.empty(n, dtype=np.int32)
+    for i in nb.prange(n):
+        row[i], col[i] = _pixel_from_angles(theta[i], phi[i], t0, t1, dv, h, a0, dh, w)
+    return row, col
+
+
+@nb.njit(cache=True, parallel=True)
+def _project_kernel(
+    xyz: np.ndarray,
+    inverted: bool,
+    t0: float,
+    t1: float,
+    dv: float,
+    h: int,
+    a0: float,
+    dh: float,
+    w: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per point: (N, 2) int32 pixel, (N,) int64 flat pixel id (-1 outside), (N,) float32 range."""
+    n = xyz.shape[0]
+    pixel = np.empty((n, 2), dtype=np.int32)
+    flat = np.empty(n, dtype=np.int64)
+    range_m = np.empty(n, dtype=np.float32)
+    for i in nb.prange(n):
+        x, y, z = np.float64(xyz[i, 0]), np.float64(xyz[i, 1]), np.float64(xyz[i, 2])
+        theta, phi = _angles_of(x, y, z, inverted)
+        row, col = _pixel_from_angles(theta, phi, t0, t1, dv, h, a0, dh, w)
+        pixel[i, 0] = row
+        pixel[i, 1] = col
+        flat[i] = row * w + col if row >= 0 else -1
+        range_m[i] = math.sqrt(x * x + y * y + z * z)
+    return pixel, flat, range_m
+
+
+def _grid_args(grid: GridParams) -> tuple[float, float, float, int, float, float, int]:
+    h, w = grid.shape
+    return (
+        math.radians(grid.zenith_min_deg),
+        math.radians(grid.zenith_max_deg),
+        math.radians(grid.step_v_deg),
+        h,
+        math.radians(grid.azimuth_origin_deg),
+        math.radians(grid.step_h_deg),
+        w,
+    )
+
+
 def angles(xyz: np.ndarray, grid: GridParams | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Zenith θ and azimuth φ (radians, float64) of (N, 3) scanner-frame points.
 
     θ in [0, π] (from −z when ``grid.inverted``), NaN at r = 0 or for non-finite points;
     φ = atan2(y, x) mod 2π in [0, 2π) (raw, before the grid's azimuth origin).
     """
-    p = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-    r = np.sqrt(np.einsum("ij,ij->i", p, p))
-    z = -p[:, 2] if grid is not None and grid.inverted else p[:, 2]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        theta = np.arccos(np.clip(z / r, -1.0, 1.0))
-    theta[~(r > 0)] = np.nan
-    phi = np.mod(np.arctan2(p[:, 1], p[:, 0]), 2 * np.pi)
-    phi[phi >= 2 * np.pi] = 0.0  # mod of a tiny negative number rounds to 2π
-    return theta, phi
+    pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
+    return _angles_kernel(pts, bool(grid is not None and grid.inverted))
 
 
-def pixel_of(
-    theta: np.ndarray, phi: np.ndarray, grid: GridParams
-) -> tuple[np.ndarray, np.ndarray]:
+def pixel_of(theta: np.ndarray, phi: np.ndarray, grid: GridParams) -> tuple[np.ndarray, np.ndarray]:
     """(row, col) int32 of zenith/azimuth angles (radians); both -1 where outside the grid.
 
     ``phi`` is the raw azimuth (as ``angles`` returns it); the grid's origin is applied here.
+    ``project`` uses the same arithmetic, so its pixels are these.
     """
-    h, w = grid.shape
-    th = np.asarray(theta, dtype=np.float64)
-    dv = math.radians(grid.step_v_deg)
-    t0 = math.radians(grid.zenith_min_deg)
-    t1 = math.radians(grid.zenith_max_deg)
-    with np.errstate(invalid="ignore"):
-        ok = (th >= t0) & (th <= t1)
-        row = np.floor((th - t0) / dv)
-    row = np.where(ok, np.minimum(row, h - 1), -1).astype(np.int32)
-    rel = np.mod(np.asarray(phi, dtype=np.float64) - math.radians(grid.azimuth_origin_deg), 2 * np.pi)
-    col = np.floor(rel / math.radians(grid.step_h_deg))
-    col = np.where(col >= w, 0, col)  # φ rounding to 2π belongs to column 0
-    col = np.where(ok & np.isfinite(col), col, -1).astype(np.int32)
-    return row, col
+    th = np.ascontiguousarray(theta, dtype=np.float64).ravel()
+    ph = np.ascontiguousarray(phi, dtype=np.float64).ravel()
+    return _pixel_kernel(th, ph, *_grid_args(grid))
 
 
 def pixel_angles(
@@ -154,7 +231,9 @@ def pixel_angles(
         grid.step_v_deg
     )
     c = np.mod(np.asarray(col), w) + 0.5
-    phi = np.mod(math.radians(grid.azimuth_origin_deg) + c * math.radians(grid.step_h_deg), 2 * np.pi)
+    phi = np.mod(
+        math.radians(grid.azimuth_origin_deg) + c * math.radians(grid.step_h_deg), 2 * np.pi
+    )
     return theta, phi
 
 
@@ -167,13 +246,9 @@ def project(xyz: np.ndarray, grid: GridParams | None = None) -> Projection:
     """Project (N, 3) float32 scanner-frame points onto ``grid`` (default GridParams())."""
     grid = grid or GridParams()
     h, w = grid.shape
-    pts = np.asarray(xyz, dtype=np.float32).reshape(-1, 3)
-    theta, phi = angles(pts, grid)
-    row, col = pixel_of(theta, phi, grid)
-    inside = row >= 0
-    range_m = np.sqrt(np.einsum("ij,ij->i", pts.astype(np.float64), pts.astype(np.float64)))
-    range_m = range_m.astype(np.float32)
-    flat = np.where(inside, row.astype(np.int64) * w + col, -1)
+    pts = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
+    pixel, flat, range_m = _project_kernel(pts, grid.inverted, *_grid_args(grid))
+    inside = flat >= 0
     density = np.bincount(flat[inside], minlength=h * w).astype(np.int32)
     winner, rank = _rank_in_pixels(flat, range_m, density)
     winner_range = np.zeros(h * w, dtype=np.float32)
@@ -181,7 +256,7 @@ def project(xyz: np.ndarray, grid: GridParams | None = None) -> Projection:
     winner_range[has] = range_m[winner[has]]
     return Projection(
         winner=winner.reshape(h, w),
-        pixel=np.stack([row, col], axis=1),
+        pixel=pixel,
         inside=inside,
         rank=rank,
         density=density.reshape(h, w),
@@ -212,11 +287,18 @@ def _rank_in_pixels(
     rank = np.full(n, -1, dtype=np.int32)
     for p in range(npix):
         a, b = start[p], start[p + 1]
-        if b - a > 1:
+        if b - a > 32:
             # stable sort by range keeps the index order among equal ranges
             seg = order[a:b]
-            key = range_m[seg]
-            order[a:b] = seg[np.argsort(key, kind="mergesort")]
+            order[a:b] = seg[np.argsort(range_m[seg], kind="mergesort")]
+        else:  # the usual few points: insertion sort by (range, index), no allocation
+            for u in range(a + 1, b):
+                cur = order[u]
+                v = u
+                while v > a and range_m[order[v - 1]] > range_m[cur]:
+                    order[v] = order[v - 1]
+                    v -= 1
+                order[v] = cur
         for k in range(a, b):
             rank[order[k]] = k - a
         if b > a:

@@ -90,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
         "seconds": round(time.perf_counter() - t0, 1),
     }
     (root / "demo.json").write_text(json.dumps(summary, indent=2))
-    print(f"demo: {len(projected)} projected scans in {root / 'projected'} ({summary['seconds']} s)")
+    print(
+        f"demo: {len(projected)} projected scans in {root / 'projected'} ({summary['seconds']} s)"
+    )
     print(f"demo: previews in {projected[0] / 'previews'}")
     return 0

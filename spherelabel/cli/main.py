@@ -18,8 +18,12 @@ from ..errors import SphereLabelError
 
 COMMAND_MODULES: list[str] = [
     # one line per module that registers subcommands; keep sorted
+    "server.cli",
+    "spherelabel.cli.frontend_bench",
     "spherelabel.cli.io_commands",
     "spherelabel.cli.project",
+    "spherelabel.cli.stage1_bench",
+    "spherelabel.cli.stage3",
     "spherelabel.cli.synth",
     "workers.demo",
 ]

@@ -1,0 +1,243 @@
+// @ts-check
+/**
+ * The HTTP client of the REST API under /api/v1 (docs/api.md). Holds the bearer token (kept in
+ * localStorage so a reload stays logged in), turns error bodies {"detail", "code"} into ApiError,
+ * and names every route the app uses in one place.
+ */
+
+import { decodeGray8, encodeGray8 } from "./png.js";
+import { parseNpy } from "./npy.js";
+
+export const API = "/api/v1";
+const TOKEN_KEY = "spherelabel.token";
+
+export class ApiError extends Error {
+  /** @param {number} status @param {any} body */
+  constructor(status, body) {
+    super((body && body.detail) || `HTTP ${status}`);
+    this.status = status;
+    this.code = (body && body.code) || "";
+    this.body = body || {};
+  }
+}
+
+/** The server could not be reached at all (down, restarting, network). */
+export class OfflineError extends Error {}
+
+/** @typedef {{id:number,name:string,color:string}} ClassInfo */
+/** @typedef {{id:number,name:string,description:string,schema_name:string,classes:ClassInfo[],void:number|null,shape:[number,number],stacks:string[],scan_count:number}} Project */
+/** @typedef {{id:number,project_id:number,name:string,status:string,error:string|null,height:number|null,width:number|null,head_version:number,labelled_pct:number,verified_pct:number,mean_uncertainty:number|null,ingest_status:string|null,ingest_progress:number|null,stats?:any}} Scan */
+/** @typedef {{scan_id:number,version:number,parent_version:number|null,author_id:number|null,source:string,labelled_pixels:number,created_at:string,message:string}} LabelVersion */
+/** @typedef {{name:string,kind:"stack"|"channel"|"map"|"ground_truth"|"prediction",channels:string[],png:string|null,npy:string|null}} LayerInfo */
+/** @typedef {{id:number,type:string,status:string,progress:number,message:string,payload:any,result:any,error:string|null,project_id:number|null,scan_id:number|null,created_at:string,started_at:string|null,finished_at:string|null}} Job */
+/** @typedef {{id:number,project_id:number,version:number,name:string,status:string,metrics:any,members:any[],job_id:number|null,created_at:string}} ModelVersion */
+/** @typedef {{row0:number,col0:number,row1:number,col1:number}} Region half-open [row0,row1)×[col0,col1); col1 may pass W */
+/** @typedef {{id:number,project_id:number,scan_id:number,model_version_id:number|null,region:Region,score:number,status:string,resolution:string|null,assignee_id:number|null,label_version:number|null,note:string}} ReviewItem */
+
+export function getToken() { return localStorage.getItem(TOKEN_KEY); }
+/** @param {string|null} t */
+export function setToken(t) {
+  if (t) localStorage.setItem(TOKEN_KEY, t);
+  else localStorage.removeItem(TOKEN_KEY);
+}
+
+/** @returns {Record<string,string>} */
+export function authHeaders() {
+  const t = getToken();
+  return t ? { Authorization: `Bearer ${t}` } : {};
+}
+
+/**
+ * @param {string} path under /api/v1
+ * @param {RequestInit & {json?: any}} [init]
+ * @returns {Promise<Response>} a 2xx/304 response; ApiError otherwise
+ */
+export async function request(path, init = {}) {
+  const headers = new Headers(init.headers);
+  for (const [k, v] of Object.entries(authHeaders())) headers.set(k, v);
+  let body = init.body;
+  if (init.json !== undefined) {
+    headers.set("Content-Type", "application/json");
+    body = JSON.stringify(init.json);
+  }
+  let res;
+  try {
+    res = await fetch(API + path, { ...init, headers, body });
+  } catch (e) {
+    throw new OfflineError(`the server is unreachable (${e instanceof Error ? e.message : e})`);
+  }
+  if (res.status === 502 || res.status === 503 || res.status === 504) throw new OfflineError(`the server answered ${res.status}`);
+  if (!res.ok && res.status !== 304) {
+    let data = null;
+    try { data = await res.json(); } catch { /* not JSON */ }
+    if (res.status === 401 && !path.startsWith("/auth/login")) window.dispatchEvent(new CustomEvent("sl-unauthorized"));
+    throw new ApiError(res.status, data);
+  }
+  return res;
+}
+
+/** @template T @param {string} path @param {RequestInit & {json?: any}} [init] @returns {Promise<T>} */
+export async function json(path, init) {
+  const res = await request(path, init);
+  return res.status === 204 ? /** @type {T} */ (/** @type {unknown} */ (null)) : res.json();
+}
+
+// -- auth -------------------------------------------------------------------------------------
+/** @param {string} username @param {string} password */
+export async function login(username, password) {
+  const form = new URLSearchParams({ username, password });
+  /** @type {{access_token:string}} */
+  const tok = await json("/auth/login", { method: "POST", body: form });
+  setToken(tok.access_token);
+  return tok;
+}
+export async function logout() {
+  try { await request("/auth/logout", { method: "POST" }); } finally { setToken(null); }
+}
+/** @returns {Promise<{id:number,name:string,role:string}>} */
+export const me = () => json("/auth/me");
+
+// -- projects and scans -----------------------------------------------------------------------
+/** @returns {Promise<Project[]>} */
+export const projects = () => json("/projects");
+/** @param {number} id @returns {Promise<Project>} */
+export const project = (id) => json(`/projects/${id}`);
+/** @param {number} projectId @returns {Promise<Scan[]>} */
+export const scans = (projectId) => json(`/projects/${projectId}/scans`);
+/** @param {number} id @returns {Promise<Scan>} */
+export const scan = (id) => json(`/scans/${id}`);
+
+// -- layers -----------------------------------------------------------------------------------
+/** @param {number} scanId @returns {Promise<LayerInfo[]>} */
+export const layers = (scanId) => json(`/scans/${scanId}/layers`);
+
+/**
+ * A layer as an image (a rendered stack, feature map or thumbnail).
+ * @param {string} url absolute path under the API
+ * @returns {Promise<ImageBitmap>}
+ */
+export async function fetchBitmap(url) {
+  const res = await request(url.startsWith(API) ? url.slice(API.length) : url);
+  return createImageBitmap(await res.blob(), { colorSpaceConversion: "none", premultiplyAlpha: "none" });
+}
+
+/**
+ * A small preview of a scan for lists: its first stack, scaled down in the browser (the API has
+ * no thumbnail route; see frontend/API_NEEDS.md).
+ * @param {number} scanId @param {number} [width] pixels
+ * @returns {Promise<ImageBitmap>}
+ */
+export async function thumbnail(scanId, width = 160) {
+  const list = await layers(scanId);
+  const first = list.find((l) => l.kind === "stack" && l.png) || list.find((l) => l.png);
+  if (!first || !first.png) throw new Error("no image layer");
+  const res = await request(first.png.slice(API.length));
+  return createImageBitmap(await res.blob(), { resizeWidth: width, resizeQuality: "medium" });
+}
+
+/** @param {string} url @returns {Promise<import('./npy.js').NpyArray>} */
+export async function fetchNpy(url) {
+  const res = await request(url.startsWith(API) ? url.slice(API.length) : url);
+  return parseNpy(await res.arrayBuffer());
+}
+
+// -- labels -----------------------------------------------------------------------------------
+/**
+ * The scan's current mask with the version it is.
+ * @param {number} scanId
+ * @returns {Promise<{version:number, etag:string, mask:Uint8Array, height:number, width:number}>}
+ */
+export async function currentLabels(scanId) {
+  const res = await request(`/scans/${scanId}/labels`, { cache: "no-store" });
+  const png = await decodeGray8(await res.arrayBuffer());
+  return {
+    version: Number(res.headers.get("X-Label-Version") || 0),
+    etag: res.headers.get("ETag") || "",
+    mask: png.data,
+    height: png.height,
+    width: png.width,
+  };
+}
+
+/**
+ * Save a new label version based on `baseVersion`. A 409 (someone saved first) comes back as an
+ * ApiError with status 409 and body.current_version.
+ * @param {number} scanId
+ * @param {{mask:Uint8Array, verified?:Uint8Array, height:number, width:number, baseVersion:number, tool?:string, activeSeconds?:number, message?:string}} save
+ *   verified: H*W, non-zero = a person checked the pixel (omitted: the server keeps the base's)
+ * @returns {Promise<LabelVersion>}
+ */
+export async function saveLabels(scanId, save) {
+  const form = new FormData();
+  form.append("mask", await encodeGray8(save.mask, save.height, save.width), "mask.png");
+  if (save.verified) form.append("verified", await encodeGray8(save.verified, save.height, save.width), "verified.png");
+  if (save.tool) form.append("tool", save.tool.slice(0, 32));
+  if (save.activeSeconds !== undefined) form.append("active_seconds", String(Math.min(86400, Math.round(save.activeSeconds * 10) / 10)));
+  if (save.message) form.append("message", save.message);
+  return json(`/scans/${scanId}/labels`, { method: "PUT", body: form, headers: { "If-Match": String(save.baseVersion) } });
+}
+
+/** The current verified-pixel mask (1 = a person checked it). @param {number} scanId @returns {Promise<Uint8Array>} */
+export async function currentVerified(scanId) {
+  const res = await request(`/scans/${scanId}/labels/verified.png`, { cache: "no-store" });
+  return (await decodeGray8(await res.arrayBuffer())).data;
+}
+
+/** @param {number} scanId @returns {Promise<LabelVersion[]>} */
+export const labelVersions = (scanId) => json(`/scans/${scanId}/labels/versions`);
+
+/** @param {number} scanId @param {number} version @returns {Promise<Uint8Array>} */
+export async function versionMask(scanId, version) {
+  const res = await request(`/scans/${scanId}/labels/versions/${version}/mask.png`);
+  return (await decodeGray8(await res.arrayBuffer())).data;
+}
+
+// -- review queue -----------------------------------------------------------------------------
+/**
+ * The queue, highest score first.
+ * @param {{project_id?:number|null, scan_id?:number|null, status?:string|null, mine?:boolean, limit?:number}} [filters]
+ * @returns {Promise<ReviewItem[]>}
+ */
+export function reviewQueue(filters = {}) {
+  const q = new URLSearchParams({ sort: "-score" });
+  for (const [k, v] of Object.entries(filters)) if (v !== null && v !== undefined && v !== "" && v !== false) q.set(k, String(v));
+  return json(`/review?${q}`);
+}
+/** @param {number} itemId @returns {Promise<ReviewItem>} */
+export const claimReview = (itemId) => json(`/review/${itemId}/claim`, { method: "POST" });
+/** @param {number} itemId @returns {Promise<ReviewItem>} */
+export const releaseReview = (itemId) => json(`/review/${itemId}/release`, { method: "POST" });
+/**
+ * Close an item. accept_pseudo (with "accepted") saves the pseudo-label in the region as a new
+ * label version based on `baseVersion` (If-Match).
+ * @param {number} itemId
+ * @param {{resolution:"accepted"|"corrected"|"skipped", label_version?:number|null, accept_pseudo?:boolean, note?:string}} body
+ * @param {number} [baseVersion]
+ * @returns {Promise<ReviewItem>}
+ */
+export const resolveReview = (itemId, body, baseVersion) => json(`/review/${itemId}/resolve`, {
+  method: "POST", json: body, headers: baseVersion === undefined ? {} : { "If-Match": String(baseVersion) },
+});
+/** @param {number} itemId @param {number|null} userId @returns {Promise<ReviewItem>} */
+export const assignReview = (itemId, userId) => json(`/review/${itemId}/assign`, { method: "POST", json: { user_id: userId } });
+/** @returns {Promise<Array<{id:number,name:string,role:string}>>} */
+export const users = () => json("/users");
+
+// -- jobs and models --------------------------------------------------------------------------
+/** @param {Record<string, string|number>} [filters] @returns {Promise<Job[]>} */
+export function jobs(filters = {}) {
+  const q = new URLSearchParams(Object.entries(filters).map(([k, v]) => [k, String(v)]));
+  return json(`/jobs?${q}`);
+}
+/** @param {any} body {type, payload} @returns {Promise<Job>} */
+export const submitJob = (body) => json("/jobs", { method: "POST", json: body });
+/** @param {number} id @returns {Promise<Job>} */
+export const cancelJob = (id) => json(`/jobs/${id}/cancel`, { method: "POST" });
+/** @param {number} id */
+export const jobEventsUrl = (id) => `${API}/jobs/${id}/events`;
+/** @param {number} projectId @returns {Promise<ModelVersion[]>} */
+export const models = (projectId) => json(`/projects/${projectId}/models`);
+/** @param {number} id @returns {Promise<ModelVersion>} */
+export const promoteModel = (id) => json(`/models/${id}/promote`, { method: "POST" });
+/** @param {number} id @returns {Promise<ModelVersion>} */
+export const retireModel = (id) => json(`/models/${id}/retire`, { method: "POST" });

@@ -1,0 +1,276 @@
+// @ts-check
+/**
+ * The review queue: regions where the ensemble disagrees most, across the project's scans,
+ * highest score first, each with crops (base map, pseudo-label, mutual information); filters by
+ * scan, class (the region's majority pseudo-label) and status; accept / correct (opens the annotate
+ * view on the region) / skip / assign; driven by the keyboard (J/K to move, A/C/S/G to act).
+ */
+
+import * as api from "../api.js";
+import { errorText, h, toast } from "../dom.js";
+import { setViewShortcuts, tip } from "../keys.js";
+import { ScanLayers } from "../annotate/layers.js";
+import { packPalette } from "../renderer.js";
+import { colormapLut, robustMax } from "../colormap.js";
+import { currentProject, projectPicker, rememberProject } from "./projects.js";
+
+const CROP_W = 168;
+
+/**
+ * Scan data for crops, loaded once per scan.
+ * @typedef {{layers: ScanLayers, base: ImageBitmap|null, miMax: number}} CropSource
+ */
+
+/**
+ * Draw a region of a grid-sized array into a crop canvas (columns wrap).
+ * @param {HTMLCanvasElement} canvas @param {api.Region} r @param {number} W
+ * @param {(i: number) => number} colourAt packed RGBA of grid pixel i
+ */
+function cropFromArray(canvas, r, W, colourAt) {
+  const rw = r.col1 - r.col0, rh = r.row1 - r.row0;
+  const small = new OffscreenCanvas(rw, rh);
+  const sctx = /** @type {OffscreenCanvasRenderingContext2D} */ (small.getContext("2d"));
+  const img = sctx.createImageData(rw, rh);
+  const out = new Uint32Array(img.data.buffer);
+  for (let y = 0; y < rh; y++) for (let x = 0; x < rw; x++) out[y * rw + x] = colourAt((r.row0 + y) * W + ((r.col0 + x) % W));
+  sctx.putImageData(img, 0, 0);
+  const ctx = /** @type {CanvasRenderingContext2D} */ (canvas.getContext("2d"));
+  ctx.imageSmoothingEnabled = false;
+  ctx.drawImage(small, 0, 0, canvas.width, canvas.height);
+}
+
+/** @param {HTMLCanvasElement} canvas @param {api.Region} r @param {ImageBitmap} bmp */
+function cropFromBitmap(canvas, r, bmp) {
+  const W = bmp.width, rw = r.col1 - r.col0, rh = r.row1 - r.row0;
+  const ctx = /** @type {CanvasRenderingContext2D} */ (canvas.getContext("2d"));
+  ctx.imageSmoothingEnabled = false;
+  const k = canvas.width / rw;
+  const c0 = r.col0 % W;
+  const first = Math.min(rw, W - c0);
+  ctx.drawImage(bmp, c0, r.row0, first, rh, 0, 0, first * k, canvas.height);
+  if (first < rw) ctx.drawImage(bmp, 0, r.row0, rw - first, rh, first * k, 0, (rw - first) * k, canvas.height);
+}
+
+/** @param {Uint8Array} pseudo @param {api.Region} r @param {number} W @returns {number|null} */
+function majorityClass(pseudo, r, W) {
+  const counts = new Map();
+  for (let y = r.row0; y < r.row1; y++) for (let x = r.col0; x < r.col1; x++) {
+    const v = pseudo[y * W + (x % W)];
+    counts.set(v, (counts.get(v) || 0) + 1);
+  }
+  let best = null, n = -1;
+  for (const [v, c] of counts) if (c > n) { best = v; n = c; }
+  return best;
+}
+
+/** @param {HTMLElement} root @param {{id: number|null}} params */
+export async function mount(root, { id }) {
+  const projects = await api.projects();
+  const projectId = id ?? currentProject() ?? (projects[0] ? projects[0].id : null);
+  const project = projects.find((p) => p.id === projectId);
+  if (!project) {
+    root.append(h("div", { class: "page" }, h("h2", {}, "Review queue"), h("p", { class: "muted" }, "No project yet.")));
+    return;
+  }
+  rememberProject(project.id);
+  const [scans, me] = await Promise.all([api.scans(project.id), api.me()]);
+  const curator = me.role === "curator" || me.role === "admin";
+  /** @type {Array<{id:number,name:string}>} */
+  let people = [];
+  if (me.role === "admin") { try { people = await api.users(); } catch { people = []; } }
+  const scanById = new Map(scans.map((s) => [s.id, s]));
+  const classes = project.classes;
+  const palette = packPalette(classes);
+  const className = (/** @type {number|null} */ v) => v === null ? "—" : (classes.find((c) => c.id === v)?.name ?? `class ${v}`);
+  /** @type {Map<number, Promise<CropSource>>} */
+  const sources = new Map();
+  /** @type {Map<number, number|null>} majority pseudo-label class per item */
+  const itemClass = new Map();
+
+  const scanFilter = h("select", { id: "filter-scan", "aria-label": "Scan" }, h("option", { value: "" }, "all scans"),
+    ...scans.map((s) => h("option", { value: s.id }, s.name)));
+  const classFilter = h("select", { id: "filter-class", "aria-label": "Class" }, h("option", { value: "" }, "all classes"),
+    ...classes.map((c) => h("option", { value: c.id }, c.name)));
+  const statusFilter = h("select", { id: "filter-status", "aria-label": "Status" },
+    ...["open", "claimed", "resolved", ""].map((s) => h("option", { value: s, selected: s === "open" }, s || "any status")));
+  const mineFilter = h("input", { id: "filter-mine", type: "checkbox" });
+  const list = h("ol", { id: "review-list", class: "review-list", "aria-label": "Review items" });
+  const count = h("span", { class: "muted", id: "review-count" });
+  root.append(h("div", { class: "page review-page" },
+    h("header", { class: "section-head" }, h("h2", {}, "Review queue"),
+      projectPicker(projects, project.id, (pid) => { location.hash = `#/review/${pid}`; }), count),
+    h("div", { class: "filters" }, scanFilter, classFilter, statusFilter, h("label", {}, mineFilter, " assigned to me"),
+      h("button", { class: "ghost", title: tip("Refresh", ["r"]), onclick: () => refresh() }, "Refresh")),
+    h("p", { class: "muted small" }, "J / K or ↓ / ↑ move · A accept the pseudo-label · C correct in the annotate view · S skip · G assign · ? all keys"),
+    list));
+
+  /** @type {api.ReviewItem[]} */
+  let items = [];
+  let selected = 0;
+
+  /** @param {number} scanId @returns {Promise<CropSource>} */
+  function source(scanId) {
+    let p = sources.get(scanId);
+    if (!p) {
+      const s = scanById.get(scanId);
+      p = (async () => {
+        if (!s || !s.height || !s.width) throw new Error("scan not ready");
+        const layers = await ScanLayers.open(scanId, s.height, s.width);
+        const [base] = await Promise.all([
+          layers.bases.length ? layers.base(layers.bases[0].name) : Promise.resolve(null),
+          layers.loadArrays(["pseudo", "mi"]),
+        ]);
+        return { layers, base, miMax: layers.mi ? robustMax(layers.mi) : 1 };
+      })();
+      sources.set(scanId, p);
+    }
+    return p;
+  }
+
+  /** @param {api.ReviewItem} item @param {HTMLElement} holder */
+  async function drawCrops(item, holder) {
+    const r = item.region;
+    const rw = r.col1 - r.col0, rh = r.row1 - r.row0;
+    const ch = Math.max(8, Math.round(CROP_W * rh / rw));
+    /** @param {string} label */
+    const canvas = (label) => h("canvas", { width: CROP_W, height: ch, title: label, "aria-label": label });
+    const base = canvas("base map"), pseudo = canvas("pseudo-label"), mi = canvas("mutual information");
+    holder.replaceChildren(h("figure", {}, base, h("figcaption", {}, "base")), h("figure", {}, pseudo, h("figcaption", {}, "pseudo-label")),
+      h("figure", {}, mi, h("figcaption", {}, "MI")));
+    try {
+      const src = await source(item.scan_id);
+      const W = src.layers.width;
+      if (src.base) cropFromBitmap(base, r, src.base);
+      const p = src.layers.pseudo;
+      if (p) {
+        cropFromArray(pseudo, r, W, (i) => palette[p[i]] | 0xff000000);
+        itemClass.set(item.id, majorityClass(p, r, W));
+      }
+      const m = src.layers.mi;
+      if (m) {
+        const lut = colormapLut(localStorage.getItem("spherelabel.colourblind") === "1" ? "cividis" : "inferno", false);
+        const k = 255 / src.miMax;
+        cropFromArray(mi, r, W, (i) => lut[Math.max(0, Math.min(255, Math.round(m[i] * k)))]);
+      }
+    } catch (e) {
+      holder.append(h("p", { class: "error small" }, errorText(e)));
+    }
+  }
+
+  function visible() {
+    const cls = classFilter.value;
+    // items whose crops (and so majority class) are not loaded yet stay until they are
+    return cls === "" ? items : items.filter((it) => !itemClass.has(it.id) || itemClass.get(it.id) === Number(cls));
+  }
+
+  function render() {
+    const shown = visible();
+    selected = Math.min(selected, Math.max(0, shown.length - 1));
+    count.textContent = `${shown.length} item${shown.length === 1 ? "" : "s"}`;
+    list.replaceChildren(...shown.map((item, k) => {
+      const s = scanById.get(item.scan_id);
+      const crops = h("div", { class: "crops" });
+      const majority = h("span", { class: "muted small" }, `pseudo-label: ${className(itemClass.get(item.id) ?? null)}`);
+      drawCrops(item, crops).then(() => {
+        majority.textContent = `pseudo-label: ${className(itemClass.get(item.id) ?? null)}`;
+        if (classFilter.value !== "" && itemClass.get(item.id) !== Number(classFilter.value)) render();
+      });
+      const assign = people.length
+        ? h("select", { class: "assign", "aria-label": "Assign to", title: tip("Assign to someone", ["g"]),
+          onchange: (/** @type {Event} */ e) => act("assign", item, Number(/** @type {HTMLSelectElement} */ (e.target).value) || null) },
+        h("option", { value: "" }, "assign…"), ...people.map((u) => h("option", { value: u.id, selected: u.id === item.assignee_id }, u.name)))
+        : null;
+      const r = item.region;
+      return h("li", { class: k === selected ? "item selected" : "item", "data-item": item.id, tabindex: -1,
+        onclick: () => { selected = k; highlight(); } },
+      crops,
+      h("div", { class: "meta" },
+        h("strong", {}, `score ${item.score.toFixed(3)}`),
+        h("span", {}, s ? s.name : `scan ${item.scan_id}`),
+        h("span", { class: "muted small" }, `rows ${r.row0}–${r.row1}, cols ${r.col0}–${r.col1}`),
+        h("span", { class: `status ${item.status}` }, item.resolution ? `${item.status}: ${item.resolution}` : item.status),
+        majority),
+      h("div", { class: "actions" },
+        h("button", { class: "primary", "data-action": "accept", title: tip("Accept the pseudo-label in this region", ["a"]), onclick: () => act("accept", item) }, "Accept"),
+        h("button", { "data-action": "correct", title: tip("Correct it in the annotate view", ["c"]), onclick: () => act("correct", item) }, "Correct"),
+        h("button", { "data-action": "skip", title: tip("Skip", ["s"]), onclick: () => act("skip", item) }, "Skip"),
+        assign));
+    }));
+    if (!shown.length) list.append(h("li", { class: "muted" }, "Nothing to review with these filters."));
+  }
+
+  function highlight() {
+    list.querySelectorAll("li.item").forEach((el, k) => el.classList.toggle("selected", k === selected));
+    const el = /** @type {HTMLElement|undefined} */ (list.querySelectorAll("li.item")[selected]);
+    if (el) el.scrollIntoView({ block: "nearest" });
+  }
+
+  async function refresh() {
+    try {
+      items = await api.reviewQueue({
+        project_id: project?.id, scan_id: scanFilter.value ? Number(scanFilter.value) : null,
+        status: statusFilter.value || null, mine: mineFilter.checked, limit: 200,
+      });
+    } catch (e) {
+      list.replaceChildren(h("li", { class: "error" }, errorText(e)));
+      return;
+    }
+    render();
+  }
+
+  /**
+   * @param {"accept"|"correct"|"skip"|"assign"} action
+   * @param {api.ReviewItem} item
+   * @param {number|null} [userId]
+   */
+  async function act(action, item, userId = null) {
+    try {
+      if (action === "assign") {
+        await api.assignReview(item.id, userId);
+        toast(userId ? "Assigned" : "Unassigned");
+        return refresh();
+      }
+      if (item.status === "open" && !(curator && action === "skip")) await api.claimReview(item.id);
+      if (action === "correct") {
+        const r = item.region;
+        location.hash = `#/scan/${item.scan_id}?review=${item.id}&r0=${r.row0}&c0=${r.col0}&r1=${r.row1}&c1=${r.col1}`;
+        return;
+      }
+      if (action === "skip") await api.resolveReview(item.id, { resolution: "skipped" });
+      else await acceptItem(item);
+      toast(action === "accept" ? "Accepted: the pseudo-label is saved in the region" : "Skipped");
+      await refresh();
+    } catch (e) {
+      toast(errorText(e), "error");
+    }
+  }
+
+  /** Accept with the pseudo-label saved, based on the scan's head version (retried once if it moved). @param {api.ReviewItem} item */
+  async function acceptItem(item) {
+    for (let attempt = 0; ; attempt++) {
+      const s = await api.scan(item.scan_id);
+      try {
+        return await api.resolveReview(item.id, { resolution: "accepted", accept_pseudo: true }, s.head_version);
+      } catch (e) {
+        if (!(e instanceof api.ApiError && e.status === 409 && e.code === "stale_version") || attempt > 0) throw e;
+      }
+    }
+  }
+
+  const current = () => visible()[selected];
+  for (const f of [scanFilter, statusFilter, mineFilter]) f.addEventListener("change", () => { selected = 0; refresh(); });
+  classFilter.addEventListener("change", () => { selected = 0; render(); });
+  setViewShortcuts([
+    { keys: ["j", "arrowdown"], label: "Next item", group: "Review", run: () => { selected = Math.min(visible().length - 1, selected + 1); highlight(); } },
+    { keys: ["k", "arrowup"], label: "Previous item", group: "Review", run: () => { selected = Math.max(0, selected - 1); highlight(); } },
+    { keys: ["a"], label: "Accept the pseudo-label in the region", group: "Review", run: () => { const it = current(); if (it) act("accept", it); } },
+    { keys: ["c", "enter"], label: "Correct: open the region in the annotate view", group: "Review", run: () => { const it = current(); if (it) act("correct", it); } },
+    { keys: ["s"], label: "Skip", group: "Review", run: () => { const it = current(); if (it) act("skip", it); } },
+    { keys: ["g"], label: "Assign (focus the assignee list)", group: "Review", run: () => {
+      const el = /** @type {HTMLSelectElement|null} */ (list.querySelectorAll("li.item")[selected]?.querySelector("select.assign"));
+      if (el) el.focus(); else toast("Assigning needs the admin role (the user list)");
+    } },
+    { keys: ["r"], label: "Refresh", group: "Review", run: () => refresh() },
+  ]);
+  await refresh();
+}

@@ -1,0 +1,147 @@
+"""The FastAPI application factory: ``create_app(settings)``; uvicorn runs it with ``--factory``.
+
+Everything stateful (engine, storage) is built here or in the lifespan from the injected Settings,
+never at import. Routers are mounted under ``/api/v1``; the static frontend, when present, at ``/``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import APIRouter, FastAPI
+from fastapi.dependencies.models import Dependant
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.routing import APIRoute
+from fastapi.staticfiles import StaticFiles
+from starlette.types import Scope
+
+from .db.migrate import upgrade
+from .db.session import Database
+from .deps import API_PREFIX
+from .errors import install_handlers
+from .limits import BodyLimit
+from .routes import (
+    auth,
+    events,
+    export,
+    health,
+    jobs,
+    labels,
+    layers,
+    models,
+    projects,
+    review,
+    scans,
+    users,
+)
+from .settings import Settings, get_settings
+from .storage import Storage
+
+ROUTERS = [
+    health.router,
+    auth.router,
+    users.router,
+    projects.router,
+    scans.router,
+    labels.router,
+    events.router,
+    layers.router,
+    review.router,
+    jobs.router,
+    models.router,
+    export.router,
+]
+
+DESCRIPTION = """
+REST API of SphereLabel: projects, scans, feature layers, label versions, the uncertainty review
+queue, jobs, model versions and exports. Authenticate with `POST /api/v1/auth/login` (form fields
+`username`, `password`) and send `Authorization: Bearer <token>`; long-lived tokens for batch
+use come from `POST /api/v1/auth/tokens`. Every operation lists the role it needs
+(`x-required-role`): annotator < curator < admin. Errors are JSON `{"detail": ..., "code": ...}`.
+"""
+
+
+def _required_role(dependant: Dependant) -> str | None:
+    for dep in dependant.dependencies:
+        role = getattr(dep.call, "required_role", None)
+        if role is not None:
+            return str(role.value)
+        found = _required_role(dep)
+        if found:
+            return found
+    return None
+
+
+def _document_roles(router: APIRouter) -> None:
+    for route in router.routes:
+        if isinstance(route, APIRoute):
+            role = _required_role(route.dependant)
+            if role and "x-required-role" not in (route.openapi_extra or {}):  # once per process
+                route.openapi_extra = {**(route.openapi_extra or {}), "x-required-role": role}
+                route.description = f"{route.description}\n\nRequires role **{role}**.".strip()
+
+
+class FrontendFiles(StaticFiles):
+    """The browser app's files only: not node_modules, package.json or notes next to them."""
+
+    SERVED = ("index.html", "css/", "js/", "vendor/", "img/", "favicon")
+
+    def get_path(self, scope: Scope) -> str:
+        path = super().get_path(scope)
+        if path in ("", ".") or path.startswith(self.SERVED):
+            return path
+        return "__not_served__"  # resolves to nothing: 404
+
+
+def _frontend_dir(settings: Settings) -> Path | None:
+    folder = settings.frontend_dir or Path(__file__).resolve().parents[1] / "frontend"
+    return folder if (folder / "index.html").is_file() else None
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    db = Database.from_settings(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if settings.migrate_on_start:
+            upgrade(db.engine)
+        yield
+        db.dispose()
+
+    app = FastAPI(
+        title="SphereLabel API",
+        version="0.1.0",
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        openapi_url="/openapi.json",
+        docs_url="/docs",
+        redoc_url=None,
+    )
+    app.state.settings = settings
+    app.state.db = db
+    app.state.storage = Storage(settings.data_dir)
+    install_handlers(app)
+    app.add_middleware(
+        BodyLimit,
+        default_bytes=settings.max_request_bytes,
+        upload_bytes=settings.max_upload_bytes,
+    )
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["*"],
+            allow_headers=["*"],
+            expose_headers=["ETag", "X-Label-Version"],
+        )
+    for router in ROUTERS:
+        _document_roles(router)
+        app.include_router(router, prefix=API_PREFIX)
+    frontend = _frontend_dir(settings)
+    if frontend is not None:
+        app.mount("/", FrontendFiles(directory=frontend, html=True), name="frontend")
+    return app

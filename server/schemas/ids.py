@@ -1,0 +1,11 @@
+"""Row ids as the API accepts them: positive and within a 32-bit INTEGER column on every backend,
+so an absurd id is a 422, not a database overflow."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import Field
+
+MAX_ID = 2**31 - 1
+Id = Annotated[int, Field(ge=1, le=MAX_ID)]

@@ -1,0 +1,139 @@
+"""Jobs: what can be queued (one payload model per type) and how a job is reported."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..db import JobStatus, JobType
+from .ids import MAX_ID
+
+Ids = Annotated[list[Annotated[int, Field(ge=1, le=MAX_ID)]], Field(max_length=10_000)]
+
+
+class _Payload(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class IngestPayload(_Payload):
+    scan_id: int
+
+
+class FeaturesPayload(_Payload):
+    scan_id: Annotated[int, Field(ge=1, le=MAX_ID)]
+    features: dict[str, Any] = Field(default_factory=dict, description="FeatureParams overrides")
+
+
+class TrainPayload(_Payload):
+    project_id: Annotated[int, Field(ge=1, le=MAX_ID)]
+    scan_ids: Ids = Field(default_factory=list, description="training scans; empty = all labelled")
+    members: Annotated[int, Field(ge=1, le=32)] = 5
+    epochs: Annotated[int, Field(ge=1, le=10_000)] = 50
+    base_model_version_id: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(
+        None, description="fine-tune from this version instead of training from scratch"
+    )
+    options: dict[str, Any] = Field(default_factory=dict)
+
+
+class PredictPayload(_Payload):
+    project_id: Annotated[int, Field(ge=1, le=MAX_ID)]
+    scan_ids: Ids = Field(default_factory=list, description="empty = every ready scan")
+    model_version_id: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(
+        None, description="None = active"
+    )
+
+
+class RefinePayload(_Payload):
+    scan_id: Annotated[int, Field(ge=1, le=MAX_ID)]
+    method: Literal["knn", "rf"] = "knn"
+    label_version: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(
+        None, description="None = current"
+    )
+    options: dict[str, Any] = Field(default_factory=dict)
+
+
+class ExportPayload(_Payload):
+    scan_ids: Annotated[
+        list[Annotated[int, Field(ge=1, le=MAX_ID)]], Field(min_length=1, max_length=10_000)
+    ]
+    format: Literal["ply", "las", "laz"] = "laz"
+    label_version: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(
+        None, description="None = current"
+    )
+
+
+class EvaluatePayload(_Payload):
+    project_id: Annotated[int, Field(ge=1, le=MAX_ID)]
+    model_version_id: Annotated[int, Field(ge=1, le=MAX_ID)] | None = None
+    scan_ids: Ids = Field(default_factory=list)
+
+
+class _Create(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class FeaturesJob(_Create):
+    type: Literal["features"]
+    payload: FeaturesPayload
+
+
+class TrainJob(_Create):
+    type: Literal["train"]
+    payload: TrainPayload
+
+
+class PredictJob(_Create):
+    type: Literal["predict"]
+    payload: PredictPayload
+
+
+class RefineJob(_Create):
+    type: Literal["refine"]
+    payload: RefinePayload
+
+
+class ExportJob(_Create):
+    type: Literal["export"]
+    payload: ExportPayload
+
+
+class EvaluateJob(_Create):
+    type: Literal["evaluate"]
+    payload: EvaluatePayload
+
+
+JobCreate = Annotated[
+    FeaturesJob | TrainJob | PredictJob | RefineJob | ExportJob | EvaluateJob,
+    Field(
+        discriminator="type",
+        examples=[{"type": "train", "payload": {"project_id": 1, "members": 5, "epochs": 50}}],
+    ),
+]
+
+
+class JobRead(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    type: JobType
+    status: JobStatus
+    payload: dict[str, Any]
+    progress: float
+    message: str
+    result: dict[str, Any]
+    error: str | None
+    project_id: int | None
+    scan_id: int | None
+    created_by_id: int | None
+    cancel_requested: bool
+    attempts: int
+    worker: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    heartbeat_at: datetime | None
+
+
+class JobDetail(JobRead):
+    log: str

@@ -1,0 +1,238 @@
+"""Jobs: queue (a row in ``jobs``), list, cancel; and the worker side: start, progress, finish.
+
+The row is the source of truth (the queue may drop a task): workers move it queued -> running ->
+succeeded | failed | cancelled with conditional UPDATEs, so two workers never run one job.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from datetime import timedelta
+from typing import Any
+
+import sqlalchemy as sa
+from pydantic import BaseModel
+from sqlalchemy.orm import Session
+
+from ..db import Job, JobStatus, JobType, Project, Scan, User, utcnow
+from ..db.session import begin_write, rows_affected
+from ..errors import Conflict, NotFound
+from ..schemas.jobs import JobCreate
+
+_LOG_LIMIT = 200_000  # characters of log kept per job (the tail)
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def new_job(
+    *,
+    type: JobType,
+    payload: BaseModel,
+    user: User | None,
+    project_id: int | None = None,
+    scan_id: int | None = None,
+) -> Job:
+    """A queued job row (not yet added: the caller adds it inside its own transaction)."""
+    return Job(
+        type=type,
+        status=JobStatus.queued,
+        payload=payload.model_dump(mode="json"),
+        project_id=project_id,
+        scan_id=scan_id,
+        created_by_id=None if user is None else user.id,
+    )
+
+
+def _check_refs(session: Session, body: JobCreate) -> tuple[int | None, int | None]:
+    payload = body.payload
+    project_id = getattr(payload, "project_id", None)
+    scan_ids = list(getattr(payload, "scan_ids", []))
+    scan_id = getattr(payload, "scan_id", None)
+    if project_id is not None and session.get(Project, project_id) is None:
+        raise NotFound(f"project {project_id} does not exist")
+    wanted = scan_ids + ([scan_id] if scan_id is not None else [])
+    if wanted:
+        found = dict(
+            session.execute(sa.select(Scan.id, Scan.project_id).where(Scan.id.in_(wanted))).all()
+        )
+        missing = sorted(set(wanted) - set(found))
+        if missing:
+            raise NotFound(f"scan(s) {missing[:20]} do not exist")
+        if project_id is not None and any(found[s] != project_id for s in wanted):
+            raise Conflict(f"every scan must belong to project {project_id}")
+        if project_id is None:
+            project_id = found[wanted[0]]
+    return project_id, scan_id
+
+
+def submit_job(session: Session, *, body: JobCreate, user: User) -> Job:
+    project_id, scan_id = _check_refs(session, body)
+    job = new_job(
+        type=JobType(body.type),
+        payload=body.payload,
+        user=user,
+        project_id=project_id,
+        scan_id=scan_id,
+    )
+    session.add(job)
+    session.commit()
+    return job
+
+
+def get_job(session: Session, *, job_id: int) -> Job:
+    job = session.get(Job, job_id)
+    if job is None:
+        raise NotFound(f"job {job_id} does not exist")
+    return job
+
+
+def list_jobs(
+    session: Session,
+    *,
+    status: JobStatus | None = None,
+    type: JobType | None = None,
+    project_id: int | None = None,
+    scan_id: int | None = None,
+    limit: int = 100,
+    offset: int = 0,
+) -> list[Job]:
+    q = sa.select(Job).order_by(Job.id.desc()).limit(limit).offset(offset)
+    if status is not None:
+        q = q.where(Job.status == status)
+    if type is not None:
+        q = q.where(Job.type == type)
+    if project_id is not None:
+        q = q.where(Job.project_id == project_id)
+    if scan_id is not None:
+        q = q.where(Job.scan_id == scan_id)
+    return list(session.scalars(q))
+
+
+def cancel_job(session: Session, *, job_id: int) -> Job:
+    """A queued job is cancelled at once; a running one is asked to stop (the worker checks)."""
+    begin_write(session)
+    now = utcnow()
+    queued = session.execute(
+        sa.update(Job)
+        .where(Job.id == job_id, Job.status == JobStatus.queued)
+        .values(
+            status=JobStatus.cancelled, cancel_requested=True, finished_at=now, message="cancelled"
+        )
+    )
+    if rows_affected(queued) == 0:
+        session.execute(
+            sa.update(Job)
+            .where(Job.id == job_id, Job.status == JobStatus.running)
+            .values(cancel_requested=True)
+        )
+    session.commit()
+    job = get_job(session, job_id=job_id)
+    session.refresh(job)
+    if job.status.finished and job.status is not JobStatus.cancelled:
+        raise Conflict(f"job {job_id} has {job.status.value} already", status=job.status.value)
+    return job
+
+
+# -- worker side ------------------------------------------------------------------------------
+
+
+def start_job(session: Session, *, job_id: int, worker: str | None = None) -> bool:
+    """Claim a queued job for this worker; False if it is not queued (cancelled, taken, done)."""
+    begin_write(session)
+    now = utcnow()
+    res = session.execute(
+        sa.update(Job)
+        .where(Job.id == job_id, Job.status == JobStatus.queued)
+        .values(
+            status=JobStatus.running,
+            started_at=now,
+            heartbeat_at=now,
+            worker=worker or worker_name(),
+            attempts=Job.attempts + 1,
+            progress=0.0,
+        )
+    )
+    session.commit()
+    return bool(rows_affected(res))
+
+
+def report_progress(session: Session, *, job_id: int, fraction: float, message: str) -> bool:
+    """Record progress (also the heartbeat); returns whether a cancel was requested."""
+    begin_write(session)
+    session.execute(
+        sa.update(Job)
+        .where(Job.id == job_id, Job.status == JobStatus.running)
+        .values(progress=min(max(fraction, 0.0), 1.0), message=message[:500], heartbeat_at=utcnow())
+    )
+    cancel = session.scalar(sa.select(Job.cancel_requested).where(Job.id == job_id))
+    session.commit()
+    return bool(cancel)
+
+
+def append_log(session: Session, *, job_id: int, text: str) -> None:
+    begin_write(session)
+    job = get_job(session, job_id=job_id)
+    job.log = (job.log + text.rstrip("\n") + "\n")[-_LOG_LIMIT:]
+    session.commit()
+
+
+def finish_job(
+    session: Session,
+    *,
+    job_id: int,
+    status: JobStatus,
+    message: str = "",
+    result: dict[str, Any] | None = None,
+    error: str | None = None,
+) -> None:
+    """Move a running job to a final status."""
+    if not status.finished:
+        raise ValueError(f"{status} is not a final status")
+    begin_write(session)
+    values: dict[str, Any] = {"status": status, "finished_at": utcnow(), "message": message[:500]}
+    if status is JobStatus.succeeded:
+        values["progress"] = 1.0
+    if result is not None:
+        values["result"] = result
+    if error is not None:
+        values["error"] = error
+    session.execute(
+        sa.update(Job).where(Job.id == job_id, Job.status == JobStatus.running).values(**values)
+    )
+    session.commit()
+
+
+def requeue_stale(
+    session: Session, *, stale_after_s: float, max_attempts: int = 3
+) -> tuple[list[int], list[int]]:
+    """Running jobs whose heartbeat is older than ``stale_after_s`` (their worker died: queues
+    deliver at most once): back to queued while attempts remain, else failed. Returns the ids
+    (requeued, failed); the caller re-enqueues the requeued ones."""
+    cutoff = utcnow() - timedelta(seconds=stale_after_s)
+    stale = (Job.status == JobStatus.running) & (Job.heartbeat_at < cutoff)
+    begin_write(session)
+    ids = session.execute(sa.select(Job.id, Job.attempts).where(stale)).all()
+    again = [i for i, n in ids if n < max_attempts]
+    dead = [i for i, n in ids if n >= max_attempts]
+    if again:
+        session.execute(
+            sa.update(Job)
+            .where(Job.id.in_(again), stale)
+            .values(status=JobStatus.queued, worker=None, message="requeued: heartbeat lost")
+        )
+    if dead:
+        session.execute(
+            sa.update(Job)
+            .where(Job.id.in_(dead), stale)
+            .values(
+                status=JobStatus.failed,
+                finished_at=utcnow(),
+                error=f"heartbeat lost {max_attempts} times",
+                message="failed: heartbeat lost",
+            )
+        )
+    session.commit()
+    return again, dead

@@ -1,0 +1,419 @@
+"""Label versions: validating masks, saving append-only versions without lost updates, history,
+revert, and accepting the ensemble's pseudo-label.
+
+A save names the version it was based on. It advances ``scans.head_version`` with
+``UPDATE scans SET head_version = base + 1 WHERE id = :id AND head_version = base``: if someone
+saved in between, no row matches and the save is refused with 409 and the current version. The
+unique (scan_id, version) constraint backs this up, so it holds across processes and on PostgreSQL.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import sqlalchemy as sa
+from PIL import Image, UnidentifiedImageError
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from spherelabel.scan import UNLABELLED
+
+from ..db import AnnotationEvent, LabelSource, LabelVersion, Scan, ScanStatus
+from ..db.session import begin_write, rows_affected
+from ..errors import Conflict, Invalid, NotFound, PreconditionRequired, StaleVersion
+from ..schemas.labels import AcceptRequest, Region
+from ..storage import Storage
+from . import artefacts as artefacts_service
+from . import predictions as predictions_service
+from . import projects as projects_service
+
+_IF_MATCH = re.compile(r'^\s*(?:W/)?"?v?(\d{1,9})(?:-[0-9a-f]*)?"?\s*$')
+
+
+def etag(version: int, mask_sha256: str | None) -> str:
+    """The ETag of a label version: changes with the version and with its content."""
+    return f'"v{version}-{(mask_sha256 or "none")[:12]}"'
+
+
+def parse_if_match(value: str | None) -> int:
+    """The base version named by If-Match (``"v3-…"``, ``v3`` or ``3``; 0 = no labels yet)."""
+    if value is None:
+        raise PreconditionRequired(
+            "send If-Match with the label version the mask was based on (0 for the first save)",
+            hint='the ETag of GET …/labels, e.g. If-Match: "v3-0123456789ab"',
+        )
+    m = _IF_MATCH.match(value)
+    if m is None:
+        raise Invalid(f"If-Match {value!r} names no label version", code="bad_if_match")
+    return int(m.group(1))
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """A single-channel uint8 image as PNG (fast compression: masks are mostly flat)."""
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8), mode="L").save(
+        buf, format="PNG", compress_level=1
+    )
+    return buf.getvalue()
+
+
+def _open_png(data: bytes, shape: tuple[int, int], what: str) -> np.ndarray:
+    h, w = shape
+    try:
+        with Image.open(io.BytesIO(data)) as img:
+            if img.format != "PNG":
+                raise Invalid(
+                    f"the {what} must be a PNG, got {img.format}", code="unsupported_format"
+                )
+            if img.size != (w, h):  # checked before decoding: no decompression bombs
+                raise Invalid(
+                    f"the {what} is {img.size[0]}×{img.size[1]} pixels, the scan's grid is {w}×{h}",
+                    code="wrong_size",
+                    expected=[h, w],
+                )
+            if img.mode not in ("L", "P", "1"):
+                raise Invalid(
+                    f"the {what} must be 8-bit single-channel (class ids), got mode {img.mode}",
+                    code="wrong_mode",
+                )
+            return np.asarray(img.convert("L") if img.mode == "1" else img, dtype=np.uint8)
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise Invalid(f"the {what} is not a readable PNG: {exc}", code="corrupt_file") from None
+
+
+def decode_mask(data: bytes, *, shape: tuple[int, int], num_classes: int) -> np.ndarray:
+    """(H, W) uint8 class ids from a PNG; unknown ids (not 0..K-1, not 255) -> 422."""
+    mask = _open_png(data, shape, "mask")
+    _check_ids(mask, num_classes)
+    return mask
+
+
+def storable_png(data: bytes) -> bytes | None:
+    """``data`` itself if it is already the stored form (8-bit grey PNG), else None (re-encode).
+
+    Call after ``decode_mask`` accepted it; saves re-encoding the common upload.
+    """
+    with Image.open(io.BytesIO(data)) as img:
+        return data if img.mode == "L" and img.format == "PNG" else None
+
+
+def _check_ids(mask: np.ndarray, num_classes: int) -> None:
+    counts = np.bincount(mask.reshape(-1), minlength=256)
+    bad = [i for i in np.flatnonzero(counts) if i >= num_classes and i != UNLABELLED]
+    if bad:
+        raise Invalid(
+            f"unknown class id(s) {bad[:10]} in the mask: the schema has ids 0..{num_classes - 1}"
+            f" (255 = unlabelled)",
+            code="unknown_class",
+            class_ids=[int(b) for b in bad[:10]],
+        )
+
+
+def decode_verified(data: bytes, *, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool from a PNG where any non-zero value means verified."""
+    return _open_png(data, shape, "verified mask") > 0
+
+
+@dataclass
+class Edit:
+    """Annotation effort attached to a save (becomes an annotation event)."""
+
+    tool: str
+    active_seconds: float
+
+
+def get_version(session: Session, *, scan_id: int, version: int) -> LabelVersion:
+    row = session.scalar(
+        sa.select(LabelVersion).where(
+            LabelVersion.scan_id == scan_id, LabelVersion.version == version
+        )
+    )
+    if row is None:
+        raise NotFound(f"scan {scan_id} has no label version {version}")
+    return row
+
+
+def head(session: Session, scan: Scan) -> LabelVersion | None:
+    if scan.head_version == 0:
+        return None
+    return get_version(session, scan_id=scan.id, version=scan.head_version)
+
+
+def history(session: Session, *, scan_id: int, limit: int, offset: int) -> list[LabelVersion]:
+    q = (
+        sa.select(LabelVersion)
+        .where(LabelVersion.scan_id == scan_id)
+        .order_by(LabelVersion.version.desc())
+        .limit(limit)
+        .offset(offset)
+    )
+    return list(session.scalars(q))
+
+
+def require_ready(scan: Scan) -> tuple[int, int]:
+    if scan.status is not ScanStatus.ready or scan.height is None or scan.width is None:
+        raise Conflict(
+            f"scan {scan.id} is {scan.status.value}: labels need its maps (wait for the ingest)",
+            code="scan_not_ready",
+        )
+    return scan.height, scan.width
+
+
+def empty_mask(storage: Storage, session: Session, scan: Scan) -> np.ndarray:
+    """The mask before any version: 255 (unlabelled) where a point is, Void where none."""
+    shape = require_ready(scan)
+    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    valid = artefacts_service.valid_mask(storage, arts.get("winner.npy"), shape)
+    void = projects_service.class_schema(scan.project).void
+    return np.where(valid, UNLABELLED, UNLABELLED if void is None else void).astype(np.uint8)
+
+
+def load_mask(storage: Storage, row: LabelVersion) -> np.ndarray:
+    with Image.open(storage.path(row.mask_sha256)) as img:
+        return np.asarray(img, dtype=np.uint8)
+
+
+def load_verified(storage: Storage, row: LabelVersion | None, shape: tuple[int, int]) -> np.ndarray:
+    if row is None or row.verified_sha256 is None:
+        return np.zeros(shape, dtype=bool)
+    with Image.open(storage.path(row.verified_sha256)) as img:
+        return np.asarray(img, dtype=np.uint8) > 0
+
+
+def current_mask_file(session: Session, storage: Storage, scan: Scan) -> tuple[Path, str, int]:
+    """(PNG path, ETag, version) of the scan's current mask (an empty one at version 0)."""
+    row = head(session, scan)
+    if row is not None:
+        return storage.path(row.mask_sha256), etag(row.version, row.mask_sha256), row.version
+    path, key = _derived_png(
+        session, storage, scan, "empty-mask", lambda: empty_mask(storage, session, scan)
+    )
+    return path, etag(0, key), 0
+
+
+def current_verified_file(session: Session, storage: Storage, scan: Scan) -> tuple[Path, str]:
+    """(PNG path, ETag) of the current verified-pixel mask (1 = verified)."""
+    shape = require_ready(scan)
+    row = head(session, scan)
+    if row is not None and row.verified_sha256 is not None:
+        return storage.path(row.verified_sha256), f'"{row.verified_sha256[:32]}"'
+    path, key = _derived_png(
+        session, storage, scan, "no-verified", lambda: np.zeros(shape, dtype=np.uint8)
+    )
+    return path, f'"{key}"'
+
+
+def _derived_png(
+    session: Session, storage: Storage, scan: Scan, what: str, make: Callable[[], np.ndarray]
+) -> tuple[Path, str]:
+    """A PNG computed from the scan's maps, kept in the storage cache (not a blob: no fsync)."""
+    shape = require_ready(scan)
+    winner = artefacts_service.scan_artefacts(session, scan_id=scan.id).get("winner.npy")
+    void = projects_service.class_schema(scan.project).void
+    source = f"{what}:{winner.sha256 if winner else shape}:{void}"
+    key = hashlib.sha256(source.encode()).hexdigest()[:32]
+    path = storage.cache_path(f"{key}.png")
+    if not path.is_file():
+        path = storage.put_cache(f"{key}.png", encode_png(make()))
+    return path, key
+
+
+def save_version(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    base_version: int,
+    mask: np.ndarray,
+    verified: np.ndarray | None,
+    author_id: int | None,
+    source: LabelSource,
+    message: str = "",
+    reverted_from: int | None = None,
+    model_version_id: int | None = None,
+    edit: Edit | None = None,
+    mask_png: bytes | None = None,
+) -> LabelVersion:
+    """Append version ``base_version + 1``; StaleVersion (409) if the head moved meanwhile.
+
+    Args:
+        mask: (H, W) uint8 class ids, 255 = unlabelled (already validated).
+        verified: (H, W) bool pixels a person checked; None keeps the base version's.
+        mask_png: ``mask`` already encoded as an 8-bit grey PNG (``storable_png``), stored as is.
+    """
+    shape = require_ready(scan)
+    if base_version != scan.head_version:
+        _stale(scan.id, scan.head_version)
+    base_row = head(session, scan)
+    # content-addressed: safe to store before the transaction
+    mask_blob = storage.put_bytes(mask_png if mask_png is not None else encode_png(mask))
+    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    valid = artefacts_service.valid_mask(storage, arts.get("winner.npy"), shape)
+    n_valid = max(int(np.count_nonzero(valid)), 1)
+    labelled = int(np.count_nonzero(valid & (mask != UNLABELLED)))
+    if verified is None:  # unchanged: the base version's mask and count
+        verified_sha = None if base_row is None else base_row.verified_sha256
+        n_verified = 0 if base_row is None else base_row.verified_pixels
+    else:
+        verified_sha = storage.put_bytes(encode_png(verified.astype(np.uint8))).sha256
+        n_verified = int(np.count_nonzero(valid & verified))
+    counts = np.bincount(mask.reshape(-1), minlength=256)
+    changed = None
+    if edit is not None:
+        before = load_mask(storage, base_row) if base_row else empty_mask(storage, session, scan)
+        changed = int(np.count_nonzero(before != mask))
+
+    begin_write(session)
+    new = base_version + 1
+    moved = session.execute(
+        sa.update(Scan)
+        .where(Scan.id == scan.id, Scan.head_version == base_version)
+        .values(
+            head_version=new,
+            labelled_fraction=labelled / n_valid,
+            verified_fraction=n_verified / n_valid,
+        )
+    )
+    if rows_affected(moved) != 1:
+        session.rollback()
+        current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
+        if current is None:
+            raise NotFound(f"scan {scan.id} does not exist")
+        _stale(scan.id, current)
+    row = LabelVersion(
+        scan_id=scan.id,
+        version=new,
+        parent_version=base_version or None,
+        author_id=author_id,
+        source=source,
+        mask_sha256=mask_blob.sha256,
+        verified_sha256=verified_sha,
+        class_counts={str(i): int(counts[i]) for i in np.flatnonzero(counts)},
+        labelled_pixels=labelled,
+        verified_pixels=n_verified,
+        reverted_from=reverted_from,
+        model_version_id=model_version_id,
+        message=message,
+    )
+    session.add(row)
+    if edit is not None and changed is not None:
+        session.add(
+            AnnotationEvent(
+                user_id=author_id,
+                scan_id=scan.id,
+                label_version=new,
+                tool=edit.tool,
+                pixels_changed=changed,
+                active_seconds=edit.active_seconds,
+            )
+        )
+    try:
+        session.commit()
+    except IntegrityError:
+        session.rollback()
+        current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
+        _stale(scan.id, current or 0)
+    scan.head_version = new
+    return row
+
+
+def _stale(scan_id: int, current: int) -> None:
+    raise StaleVersion(
+        f"scan {scan_id} is at label version {current}: someone saved since your base version;"
+        " reload, merge and save again",
+        current_version=current,
+    )
+
+
+def revert(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    base_version: int,
+    to_version: int,
+    author_id: int,
+    message: str,
+) -> LabelVersion:
+    """A new version with the content (mask and verified pixels) of ``to_version``."""
+    old = get_version(session, scan_id=scan.id, version=to_version)
+    shape = require_ready(scan)
+    return save_version(
+        session,
+        storage,
+        scan=scan,
+        base_version=base_version,
+        mask=load_mask(storage, old),
+        verified=load_verified(storage, old, shape),
+        author_id=author_id,
+        source=LabelSource.manual,
+        message=message or f"revert to version {to_version}",
+        reverted_from=to_version,
+    )
+
+
+def region_mask(region: Region, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool of a half-open box; columns past W wrap around (periodic azimuth)."""
+    h, w = shape
+    if region.row0 >= h:
+        raise Invalid(
+            f"region starts at row {region.row0}, the grid has {h} rows", code="bad_region"
+        )
+    out = np.zeros(shape, dtype=bool)
+    cols = np.arange(region.col0, min(region.col1, region.col0 + w)) % w
+    out[region.row0 : min(region.row1, h), cols] = True
+    return out
+
+
+def accept_pseudo(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    base_version: int,
+    request: AcceptRequest,
+    author_id: int,
+) -> LabelVersion:
+    """Copy the pseudo-label into the mask where ``request`` selects; those pixels are verified."""
+    shape = require_ready(scan)
+    pred = predictions_service.find_prediction(
+        session, scan=scan, model_version_id=request.model_version_id
+    )
+    pseudo = np.asarray(
+        predictions_service.prediction_map(session, storage, prediction=pred, name="pseudo_label")
+    )
+    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    select = artefacts_service.valid_mask(storage, arts.get("winner.npy"), shape).copy()
+    if request.region is not None:
+        select &= region_mask(request.region, shape)
+    if request.min_confidence is not None:
+        confidence = predictions_service.prediction_map(
+            session, storage, prediction=pred, name="confidence"
+        )
+        select &= np.asarray(confidence) >= request.min_confidence
+    base_row = head(session, scan)
+    mask = load_mask(storage, base_row) if base_row else empty_mask(storage, session, scan)
+    if request.only_unlabelled:
+        select &= mask == UNLABELLED
+    mask = mask.copy()
+    mask[select] = pseudo[select]
+    verified = load_verified(storage, base_row, shape) | select
+    return save_version(
+        session,
+        storage,
+        scan=scan,
+        base_version=base_version,
+        mask=mask,
+        verified=verified,
+        author_id=author_id,
+        source=LabelSource.pseudo,
+        message=request.message
+        or f"accepted {int(select.sum())} pixels of model version {pred.model_version_id}",
+        model_version_id=pred.model_version_id,
+    )

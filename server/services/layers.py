@@ -1,0 +1,257 @@
+"""Layers of a scan: stacks, channels, maps, ground truth and prediction maps, as PNG or .npy.
+
+Ingest stores a PNG preview of every stack and channel, served as they are. Everything else is
+rendered (or sliced, for .npy) on first request into the storage cache under its ETag: the ETag
+derives from the source blob's hash and the renderer version, so a cached file is never stale.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+from sqlalchemy.orm import Session
+
+from spherelabel.errors import ConfigError
+from spherelabel.stacks import resolve
+
+from ..db import Artefact, Scan
+from ..errors import NotFound
+from ..schemas.layers import LayerRead
+from ..storage import Storage
+from . import artefacts as artefacts_service
+from . import labels as labels_service
+from . import predictions as predictions_service
+from . import projects as projects_service
+
+RENDER_VERSION = "1"
+MAPS = {"density": "density.npy", "range_m": "range.npy", "winner": "winner.npy"}
+"""Map layer -> artefact: points per pixel, range of the winner (m), winner index (-1 none)."""
+
+
+@dataclass(frozen=True)
+class Served:
+    path: Path
+    etag: str
+    media_type: str
+
+
+@lru_cache(maxsize=256)
+def _manifest(path: str) -> dict[str, Any]:
+    manifest: dict[str, Any] = json.loads(Path(path).read_text())
+    return manifest
+
+
+def manifest(storage: Storage, arts: dict[str, Artefact]) -> dict[str, Any]:
+    art = arts.get("manifest.json")
+    if art is None:
+        raise NotFound("the scan has no feature cube yet")
+    return _manifest(str(storage.path(art.sha256)))  # blobs never change: safe to cache
+
+
+def _etag(*parts: str) -> str:
+    return hashlib.sha256(":".join((*parts, RENDER_VERSION)).encode()).hexdigest()[:32]
+
+
+def _png(image: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def _npy(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _cached(storage: Storage, key: str, media_type: str, make: Callable[[], bytes]) -> Served:
+    suffix = ".png" if media_type == "image/png" else ".npy"
+    path = storage.cache_path(key + suffix)
+    if not path.is_file():
+        path = storage.put_cache(key + suffix, make())
+    return Served(path, f'"{key}"', media_type)
+
+
+def list_layers(session: Session, storage: Storage, *, scan: Scan) -> list[LayerRead]:
+    labels_service.require_ready(scan)
+    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    man = manifest(storage, arts)
+    base = f"/api/v1/scans/{scan.id}/layers"
+    out = []
+
+    def add(name: str, kind: str, channels: list[str], png: bool = True, npy: bool = True) -> None:
+        out.append(
+            LayerRead(
+                name=name,
+                kind=kind,
+                channels=channels,
+                png=f"{base}/{name}.png" if png else None,
+                npy=f"{base}/{name}.npy" if npy else None,
+            )
+        )
+
+    for name in man["stacks"]:
+        add(name, "stack", resolve(name).channels)
+    for name in man["channels"]:
+        add(name, "channel", [name])
+    for name, art in MAPS.items():
+        if art in arts:
+            add(name, "map", [name], png=name != "winner")
+    if "labels.png" in arts:
+        add("ground_truth", "ground_truth", ["class id"])
+    try:
+        pred = predictions_service.find_prediction(session, scan=scan)
+    except NotFound:
+        return out
+    for name in artefacts_service.prediction_artefacts(session, prediction_id=pred.id):
+        add(name, "prediction", [name])
+    return out
+
+
+def _channel_index(man: dict[str, Any], names: list[str]) -> list[int]:
+    return [man["channels"].index(c) for c in names]
+
+
+def _cube_slice(storage: Storage, arts: dict[str, Artefact], man: dict[str, Any], name: str) -> Any:
+    """(channel indices, cube artefact) of a stack or channel name; None if it is neither."""
+    if name in man["channels"]:
+        return _channel_index(man, [name])
+    try:
+        stack = resolve(name)
+    except ConfigError:
+        return None
+    if stack.name not in man["stacks"] and not all(c in man["channels"] for c in stack.channels):
+        return None
+    return _channel_index(man, stack.channels)
+
+
+def layer(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    name: str,
+    fmt: str,
+    model_version_id: int | None = None,
+) -> Served:
+    """The file serving layer ``name`` as ``fmt`` ("png" or "npy"); NotFound if no such layer."""
+    labels_service.require_ready(scan)
+    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    man = manifest(storage, arts)
+    media = "image/png" if fmt == "png" else "application/octet-stream"
+    if name in predictions_service.PREDICTION_LAYERS:
+        return _prediction_layer(session, storage, scan, name, fmt, model_version_id)
+    if fmt == "png":
+        canonical = name
+        if name not in man["channels"]:
+            try:
+                canonical = resolve(name).name
+            except ConfigError:
+                canonical = name
+        preview = arts.get(f"previews/{canonical}.png")
+        if preview is None and name == "ground_truth":
+            preview = arts.get("previews/labels.png")
+        if preview is not None:
+            return Served(storage.path(preview.sha256), f'"{preview.sha256[:32]}"', media)
+        if name == "range_m" and "range.npy" in arts:
+            return _render_map(storage, arts["range.npy"], arts.get("winner.npy"), "viridis")
+        raise NotFound(f"scan {scan.id} has no PNG layer {name!r}", hint="GET …/layers lists them")
+    if name in MAPS and MAPS[name] in arts:
+        art = arts[MAPS[name]]
+        return Served(storage.path(art.sha256), f'"{art.sha256[:32]}"', media)
+    if name == "ground_truth" and "labels.png" in arts:
+        art = arts["labels.png"]
+        return _cached(
+            storage, _etag(art.sha256, "gt-npy"), media, lambda: _npy(_read_png(storage, art))
+        )
+    index = _cube_slice(storage, arts, man, name)
+    if index is None or "cube.npy" not in arts:
+        raise NotFound(f"scan {scan.id} has no layer {name!r}", hint="GET …/layers lists them")
+    cube = arts["cube.npy"]
+    key = _etag(cube.sha256, "slice", ",".join(map(str, index)))
+
+    def make() -> bytes:
+        data = storage.load_array(cube.sha256)
+        return _npy(data[index[0]] if len(index) == 1 else data[index])
+
+    return _cached(storage, key, media, make)
+
+
+def thumbnail(session: Session, storage: Storage, *, scan: Scan, width: int) -> Served:
+    """The scan's first stack preview, downscaled to ``width`` pixels wide (aspect kept)."""
+    labels_service.require_ready(scan)
+    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    man = manifest(storage, arts)
+    names = [f"previews/{s}.png" for s in man["stacks"]] + [
+        f"previews/{c}.png" for c in man["channels"]
+    ]
+    preview = next((arts[n] for n in names if n in arts), None)
+    if preview is None:
+        raise NotFound(f"scan {scan.id} has no preview to make a thumbnail of")
+
+    def make() -> bytes:
+        with Image.open(storage.path(preview.sha256)) as img:
+            rgb = img.convert("RGB")
+        height = max(1, round(rgb.height * width / rgb.width))
+        return _png(np.asarray(rgb.resize((width, height), Image.Resampling.BOX)))
+
+    return _cached(storage, _etag(preview.sha256, "thumb", str(width)), "image/png", make)
+
+
+def _read_png(storage: Storage, art: Artefact) -> np.ndarray:
+    with Image.open(storage.path(art.sha256)) as img:
+        return np.asarray(img)
+
+
+def _render_map(storage: Storage, art: Artefact, winner: Artefact | None, cmap: str) -> Served:
+    from spherelabel.render import render_map
+
+    def make() -> bytes:
+        values = np.asarray(storage.load_array(art.sha256))
+        valid = artefacts_service.valid_mask(storage, winner, values.shape)
+        return _png(render_map(values, valid, cmap=cmap))
+
+    return _cached(storage, _etag(art.sha256, cmap), "image/png", make)
+
+
+def _prediction_layer(
+    session: Session,
+    storage: Storage,
+    scan: Scan,
+    name: str,
+    fmt: str,
+    model_version_id: int | None,
+) -> Served:
+    from spherelabel.render import render_labels, render_map, render_uncertainty
+
+    pred = predictions_service.find_prediction(
+        session, scan=scan, model_version_id=model_version_id
+    )
+    art = artefacts_service.prediction_artefacts(session, prediction_id=pred.id).get(name)
+    if art is None:
+        raise NotFound(f"the prediction of model version {pred.model_version_id} has no {name}")
+    if fmt == "npy":
+        return Served(storage.path(art.sha256), f'"{art.sha256[:32]}"', "application/octet-stream")
+    schema = projects_service.class_schema(scan.project)
+    winner = artefacts_service.scan_artefacts(session, scan_id=scan.id).get("winner.npy")
+
+    def make() -> bytes:
+        values = np.asarray(storage.load_array(art.sha256))
+        valid = artefacts_service.valid_mask(storage, winner, values.shape[-2:])
+        if name == "pseudo_label":
+            return _png(render_labels(values.astype(np.uint8), schema.palette(), void=schema.void))
+        if name == "confidence":
+            return _png(render_map(values, valid, cmap="viridis", vmin=0.0, vmax=1.0))
+        return _png(render_uncertainty(values, valid, vmax=math.log(schema.num_classes)))
+
+    return _cached(storage, _etag(art.sha256, name), "image/png", make)

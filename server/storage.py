@@ -1,0 +1,178 @@
+"""Content-addressed file storage under the data dir.
+
+Blobs live at ``blobs/ab/cdef…`` named by their SHA-256, so nothing a row references is ever
+overwritten: a new content is a new name, the same content is stored once. Every write goes to a
+temporary file in the same file system, is fsynced and renamed into place (then the directory is
+fsynced), so a crash leaves the whole blob or nothing. Uploaded scans are stored byte-identical.
+``cache/`` holds derived renderings (PNG layers) keyed by their ETag; it may be deleted at any time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import re
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+
+_HEX64 = re.compile(r"^[0-9a-f]{64}$")
+_CACHE_KEY = re.compile(r"^[0-9A-Za-z_.-]{1,128}$")
+_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class BlobRef:
+    sha256: str
+    size: int
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class BlobWriter:
+    """A streamed write: ``write`` chunks (hashed as they come), then ``commit`` or ``discard``."""
+
+    def __init__(self, storage: Storage, limit: int | None) -> None:
+        self._storage = storage
+        self._limit = limit
+        self._hash = hashlib.sha256()
+        fd, name = tempfile.mkstemp(dir=storage.tmp_dir, prefix="blob-")
+        self.temp_path = Path(name)
+        self._fh: BinaryIO = os.fdopen(fd, "wb")
+        self.size = 0
+
+    def write(self, chunk: bytes) -> None:
+        """Append ``chunk``; raises OverflowError once the total passes the limit."""
+        self.size += len(chunk)
+        if self._limit is not None and self.size > self._limit:
+            raise OverflowError(f"more than {self._limit} bytes")
+        self._hash.update(chunk)
+        self._fh.write(chunk)
+
+    def commit(self) -> BlobRef:
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._fh.close()
+        return self._storage._adopt(self.temp_path, self._hash.hexdigest(), self.size)
+
+    def discard(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+        self.temp_path.unlink(missing_ok=True)
+
+
+class Storage:
+    """Blobs and caches under ``root`` (the data dir)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root).resolve()
+        self.blob_dir = self.root / "blobs"
+        self.tmp_dir = self.root / "tmp"
+        self.cache_dir = self.root / "cache"
+        for d in (self.blob_dir, self.tmp_dir, self.cache_dir):
+            d.mkdir(parents=True, exist_ok=True)
+
+    # -- paths -------------------------------------------------------------------------------
+    def path(self, sha256: str) -> Path:
+        """Where blob ``sha256`` lives; the name is checked, so no caller can leave the data dir."""
+        if not _HEX64.match(sha256):
+            raise ValueError(f"not a sha256 hex digest: {sha256!r}")
+        return self.blob_dir / sha256[:2] / sha256[2:]
+
+    def exists(self, sha256: str) -> bool:
+        return self.path(sha256).is_file()
+
+    def _adopt(self, temp: Path, sha256: str, size: int) -> BlobRef:
+        """Rename a complete, fsynced temp file into place; if the blob exists, keep the old one."""
+        target = self.path(sha256)
+        if target.exists():
+            temp.unlink()
+            return BlobRef(sha256, size)
+        target.parent.mkdir(exist_ok=True)
+        os.chmod(temp, 0o444)
+        try:
+            os.link(temp, target)  # fails instead of replacing if another writer won the race
+        except FileExistsError:
+            pass
+        finally:
+            temp.unlink()
+        _fsync_dir(target.parent)
+        return BlobRef(sha256, size)
+
+    # -- writes ------------------------------------------------------------------------------
+    def writer(self, *, limit: int | None = None) -> BlobWriter:
+        return BlobWriter(self, limit)
+
+    @contextmanager
+    def writing(self, *, limit: int | None = None) -> Iterator[BlobWriter]:
+        """``with storage.writing() as w: w.write(...)``; commit explicitly, discarded otherwise."""
+        w = self.writer(limit=limit)
+        try:
+            yield w
+        finally:
+            w.discard()
+
+    def put_bytes(self, data: bytes) -> BlobRef:
+        w = self.writer()
+        try:
+            w.write(data)
+            return w.commit()
+        finally:
+            w.discard()
+
+    def put_stream(self, src: BinaryIO, *, limit: int | None = None) -> BlobRef:
+        w = self.writer(limit=limit)
+        try:
+            while chunk := src.read(_CHUNK):
+                w.write(chunk)
+            return w.commit()
+        finally:
+            w.discard()
+
+    def put_file(self, path: Path) -> BlobRef:
+        with open(path, "rb") as fh:
+            return self.put_stream(fh)
+
+    def put_array(self, array: np.ndarray) -> BlobRef:
+        """Store ``array`` as a ``.npy`` blob (loadable with ``np.load(mmap_mode='r')``)."""
+        buf = io.BytesIO()
+        np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
+        return self.put_bytes(buf.getvalue())
+
+    # -- reads -------------------------------------------------------------------------------
+    def read_bytes(self, sha256: str) -> bytes:
+        return self.path(sha256).read_bytes()
+
+    def load_array(self, sha256: str, *, mmap: bool = True) -> np.ndarray:
+        return np.load(self.path(sha256), mmap_mode="r" if mmap else None, allow_pickle=False)
+
+    # -- derived cache -----------------------------------------------------------------------
+    def cache_path(self, key: str) -> Path:
+        if not _CACHE_KEY.match(key) or key.startswith("."):
+            raise ValueError(f"bad cache key {key!r}")
+        return self.cache_dir / key
+
+    def put_cache(self, key: str, data: bytes) -> Path:
+        """Write a derived file atomically (no fsync: a lost cache entry is only re-rendered)."""
+        target = self.cache_path(key)
+        fd, name = tempfile.mkstemp(dir=self.tmp_dir, prefix="cache-")
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(name, target)
+        return target
+
+    def temp_dir(self) -> tempfile.TemporaryDirectory[str]:
+        """A scratch folder inside the data dir (same file system as the blobs)."""
+        return tempfile.TemporaryDirectory(dir=self.tmp_dir, prefix="work-")

@@ -1,0 +1,227 @@
+"""Server fixtures: one app per database backend (SQLite file, PostgreSQL scratch database).
+
+Each backend gets a fresh data dir and database for the test session: on PostgreSQL a uniquely
+named ``sl_test_<hex>`` database, dropped at the end. Tests create their own uniquely named users,
+projects and scans, so they share the app without seeing each other's rows.
+"""
+
+from __future__ import annotations
+
+import secrets
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.db import Role
+from server.db.session import Database
+from server.services import users as users_service
+from server.settings import Settings
+from spherelabel.scan import Scan
+from tests.conftest import need_service
+
+PG_ADMIN_URL = "postgresql://postgres@127.0.0.1:5432/test"
+TEST_GRID = {"step_v_deg": 1.0, "step_h_deg": 1.0}  # 135 x 360: fast ingest
+TEST_FEATURES = {"radius": 0.5, "max_neighbors": 20}
+TEST_STACKS = ["IRZ", "N3", "CAP"]  # no PCA/MNF/ICA fits: quick ingest
+
+
+def unique(prefix: str) -> str:
+    return f"{prefix}-{uuid.uuid4().hex[:10]}"
+
+
+@contextmanager
+def fresh_database(kind: str, folder: Path) -> Iterator[str]:
+    """The URL of a new, empty database: a SQLite file in ``folder`` or ``sl_test_<hex>`` on
+    PostgreSQL (dropped afterwards)."""
+    if kind == "sqlite":
+        yield f"sqlite:///{folder / 'test.db'}"
+        return
+    need_service("PostgreSQL", 5432)
+    import psycopg
+
+    name = f"sl_test_{secrets.token_hex(6)}"
+    with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    try:
+        yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
+    finally:
+        with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def app_settings(database_url: str, folder: Path) -> Settings:
+    (folder / "imports").mkdir(exist_ok=True)
+    return Settings(
+        _env_file=None,  # type: ignore[call-arg]
+        data_dir=folder / "data",
+        database_url=database_url,
+        import_dir=folder / "imports",
+        secret_key="test-secret-key",
+        max_upload_bytes=20 * 2**20,
+        sse_poll_s=0.05,
+    )
+
+
+BACKENDS = ["sqlite", "postgresql"]
+
+
+@pytest.fixture(scope="session", params=BACKENDS)
+def database_url(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[str]:
+    with fresh_database(request.param, tmp_path_factory.mktemp(request.param)) as url:
+        yield url
+
+
+@pytest.fixture(scope="session")
+def settings(database_url: str, tmp_path_factory: pytest.TempPathFactory) -> Settings:
+    return app_settings(database_url, tmp_path_factory.mktemp("app"))
+
+
+@pytest.fixture(scope="session")
+def client(settings: Settings) -> Iterator[TestClient]:
+    with TestClient(create_app(settings)) as c:
+        yield c
+
+
+@pytest.fixture(scope="session")
+def database(client: TestClient) -> Database:
+    db: Database = client.app.state.db  # type: ignore[attr-defined]
+    return db
+
+
+@dataclass
+class Account:
+    id: int
+    name: str
+    role: Role
+    password: str
+    token: str
+
+    @property
+    def headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"}
+
+
+def make_account(database: Database, settings: Settings, role: Role) -> Account:
+    password = secrets.token_urlsafe(12)
+    with database.session_factory() as session:
+        user = users_service.create_user(
+            session, name=unique(role.value), role=role, password=password
+        )
+        token, _ = users_service.create_api_token(
+            session, settings, user=user, name="tests", expires_days=None
+        )
+        return Account(user.id, user.name, role, password, token)
+
+
+@pytest.fixture(scope="session")
+def accounts(database: Database, settings: Settings) -> dict[Role, Account]:
+    return {role: make_account(database, settings, role) for role in Role}
+
+
+@pytest.fixture(scope="session")
+def admin(accounts: dict[Role, Account]) -> Account:
+    return accounts[Role.admin]
+
+
+@pytest.fixture(scope="session")
+def curator(accounts: dict[Role, Account]) -> Account:
+    return accounts[Role.curator]
+
+
+@pytest.fixture(scope="session")
+def annotator(accounts: dict[Role, Account]) -> Account:
+    return accounts[Role.annotator]
+
+
+def toy_scan(step_deg: float = 0.5, seed: int = 0) -> Scan:
+    """A labelled toy scene seen from the origin: ground (1), a stem (2), a canopy shell (3).
+
+    One beam per ``step_deg`` cell of zenith 45–180°, so a 1° grid has about one point per pixel.
+    """
+    rng = np.random.default_rng(seed)
+    theta, phi = np.meshgrid(
+        np.radians(np.arange(45.0, 180.0, step_deg) + step_deg / 2),
+        np.radians(np.arange(0.0, 360.0, step_deg) + step_deg / 2),
+        indexing="ij",
+    )
+    d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1)
+    d = d.reshape(-1, 3)
+    r = np.full(len(d), np.nan)
+    labels = np.zeros(len(d), dtype=np.uint8)
+    down = d[:, 2] < -0.05
+    r[down] = -1.5 / d[down, 2]
+    labels[down] = 1
+    az = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360
+    stem = (az > 30) & (az < 40) & (d[:, 2] > -0.4)
+    r[stem], labels[stem] = 3.0, 2
+    up = (d[:, 2] >= -0.05) & ~stem
+    r[up], labels[up] = 8.0, 3
+    keep = np.isfinite(r) & (r < 30) & (rng.random(len(d)) > 0.02)
+    xyz = (d * (r + rng.normal(0, 0.005, len(d)))[:, None])[keep].astype(np.float32)
+    intensity = (
+        1000 + 500 * labels[keep].astype(np.float32) + rng.normal(0, 50, keep.sum())
+    ).astype(np.float32)
+    return Scan(xyz=xyz, intensity=intensity, labels=labels[keep], name="toy", schema="mangrove3d")
+
+
+@pytest.fixture(scope="session")
+def synthetic_ply(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small labelled toy scan (~120 k points) as PLY."""
+    from spherelabel.io import write_scan
+
+    path = tmp_path_factory.mktemp("scans") / "plot.ply"
+    write_scan(toy_scan(), path)
+    return path
+
+
+def new_project(client: TestClient, curator: Account, **extra: object) -> dict[str, object]:
+    body = {
+        "name": unique("proj"),
+        "grid": TEST_GRID,
+        "features": TEST_FEATURES,
+        "stacks": TEST_STACKS,
+        **extra,
+    }
+    r = client.post("/api/v1/projects", json=body, headers=curator.headers)
+    assert r.status_code == 201, r.text
+    return dict(r.json())
+
+
+def upload(
+    client: TestClient, curator: Account, project_id: int, path: Path, name: str | None = None
+) -> list[dict[str, object]]:
+    params = {"filename": path.name, **({"name": name} if name else {})}
+    r = client.post(
+        f"/api/v1/projects/{project_id}/scans",
+        params=params,
+        content=path.read_bytes(),
+        headers={**curator.headers, "Content-Type": "application/octet-stream"},
+    )
+    assert r.status_code == 201, r.text
+    return list(r.json())
+
+
+def ingested(client: TestClient, curator: Account, path: Path) -> dict[str, object]:
+    """A new project with one scan, ingested in-process; the scan's detail."""
+    project = new_project(client, curator)
+    (scan,) = upload(client, curator, int(project["id"]), path)  # type: ignore[arg-type]
+    state = client.app.state  # type: ignore[attr-defined]
+    from workers.ingest import run_ingest
+
+    run_ingest(
+        session_factory=state.db.session_factory,
+        storage=state.storage,
+        job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
+    )
+    detail = client.get(f"/api/v1/scans/{scan['id']}", headers=curator.headers).json()
+    assert detail["status"] == "ready", detail["error"]
+    return dict(detail)

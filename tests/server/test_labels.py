@@ -1,0 +1,291 @@
+"""Label versions: If-Match, 409 on a stale base (never a lost update), history, revert, bad
+masks, verified pixels, accepting the pseudo-label; layers as PNG/.npy with ETags."""
+
+from __future__ import annotations
+
+import io
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from PIL import Image
+
+from server.services import models as models_service
+from server.services import predictions as predictions_service
+from workers.ingest import run_ingest
+
+from .conftest import Account, new_project, upload
+
+
+def png(array: np.ndarray, mode: str = "L") -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(array.astype(np.uint8), mode=mode).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def read_png(data: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(data)))
+
+
+@pytest.fixture(scope="module")
+def ready_scan(client: TestClient, curator: Account, synthetic_ply: Path) -> dict[str, object]:
+    """An ingested scan (its project has a 135 x 360 grid)."""
+    project = new_project(client, curator)
+    (scan,) = upload(client, curator, int(project["id"]), synthetic_ply)
+    state = client.app.state  # type: ignore[attr-defined]
+    run_ingest(
+        session_factory=state.db.session_factory,
+        storage=state.storage,
+        job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
+    )
+    detail = client.get(f"/api/v1/scans/{scan['id']}", headers=curator.headers).json()
+    assert detail["status"] == "ready", detail["error"]
+    return dict(detail)
+
+
+def current(client: TestClient, who: Account, scan_id: int) -> tuple[np.ndarray, str]:
+    r = client.get(f"/api/v1/scans/{scan_id}/labels", headers=who.headers)
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    return read_png(r.content), r.headers["etag"]
+
+
+def save(
+    client: TestClient,
+    who: Account,
+    scan_id: int,
+    mask: np.ndarray,
+    if_match: str | None,
+    **form: str,
+) -> object:
+    headers = dict(who.headers)
+    if if_match is not None:
+        headers["If-Match"] = if_match
+    return client.put(
+        f"/api/v1/scans/{scan_id}/labels",
+        files={"mask": ("mask.png", png(mask), "image/png")},
+        data=form,
+        headers=headers,
+    )
+
+
+def test_save_needs_if_match_and_refuses_a_stale_base(
+    client: TestClient, annotator: Account, curator: Account, ready_scan: dict[str, object]
+) -> None:
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    mask, tag = current(client, annotator, sid)
+    assert save(client, annotator, sid, mask, None).status_code == 428  # type: ignore[attr-defined]
+    edited = mask.copy()
+    edited[:10, :10] = 2
+    first = save(client, annotator, sid, edited, tag)
+    assert first.status_code == 200, first.text  # type: ignore[attr-defined]
+    v = first.json()["version"]  # type: ignore[attr-defined]
+    # a second person saves on the same (now stale) base: 409 with the current version
+    other = mask.copy()
+    other[20:30, 20:30] = 3
+    stale = save(client, curator, sid, other, tag)
+    assert stale.status_code == 409  # type: ignore[attr-defined]
+    body = stale.json()  # type: ignore[attr-defined]
+    assert body["code"] == "stale_version" and body["current_version"] == v
+    mask2, tag2 = current(client, annotator, sid)
+    assert np.array_equal(mask2, edited)  # the first save was not lost
+    assert tag2 == first.headers["etag"]  # type: ignore[attr-defined]
+    assert save(client, curator, sid, other, tag2).status_code == 200  # type: ignore[attr-defined]
+
+
+def test_concurrent_saves_on_one_base_never_lose_an_update(
+    client: TestClient, annotator: Account, ready_scan: dict[str, object]
+) -> None:
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    mask, tag = current(client, annotator, sid)
+    results: list[int] = []
+
+    def one(k: int) -> None:
+        m = mask.copy()
+        m[k, :] = 1
+        results.append(save(client, annotator, sid, m, tag).status_code)  # type: ignore[attr-defined]
+
+    threads = [threading.Thread(target=one, args=(k,)) for k in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(results) == [200] + [409] * 5
+
+
+def test_history_versions_revert(
+    client: TestClient, annotator: Account, ready_scan: dict[str, object]
+) -> None:
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    mask, tag = current(client, annotator, sid)
+    a = mask.copy()
+    a[50:60, 100:120] = 4
+    ra = save(client, annotator, sid, a, tag, message="roots", tool="brush", active_seconds="12.5")
+    va = ra.json()  # type: ignore[attr-defined]
+    assert va["message"] == "roots" and va["parent_version"] == va["version"] - 1
+    assert va["class_counts"]["4"] >= 200
+    b = a.copy()
+    b[50:60, 100:120] = 5
+    rb = save(client, annotator, sid, b, ra.headers["etag"])  # type: ignore[attr-defined]
+    hist = client.get(f"/api/v1/scans/{sid}/labels/versions", headers=annotator.headers).json()
+    numbers = [h["version"] for h in hist]
+    assert numbers == sorted(numbers, reverse=True) and numbers[0] == rb.json()["version"]  # type: ignore[attr-defined]
+    old = client.get(
+        f"/api/v1/scans/{sid}/labels/versions/{va['version']}/mask.png", headers=annotator.headers
+    )
+    assert np.array_equal(read_png(old.content), a)
+    assert "immutable" in old.headers["cache-control"]
+    r = client.post(
+        f"/api/v1/scans/{sid}/labels/revert",
+        json={"to_version": va["version"]},
+        headers={**annotator.headers, "If-Match": rb.headers["etag"]},  # type: ignore[attr-defined]
+    )
+    assert r.status_code == 200, r.text
+    assert r.json()["reverted_from"] == va["version"]
+    assert r.json()["version"] == rb.json()["version"] + 1  # type: ignore[attr-defined]
+    assert np.array_equal(current(client, annotator, sid)[0], a)
+    missing = client.get(f"/api/v1/scans/{sid}/labels/versions/99999", headers=annotator.headers)
+    assert missing.status_code == 404
+
+
+@pytest.mark.parametrize(
+    ("make", "code"),
+    [
+        (lambda h, w: png(np.zeros((h + 1, w))), "wrong_size"),
+        (lambda h, w: png(np.full((h, w), 17)), "unknown_class"),
+        (lambda h, w: png(np.zeros((h, w, 3)), "RGB"), "wrong_mode"),
+        (lambda h, w: b"\x89PNG\r\n\x1a\n garbage", "corrupt_file"),
+        (lambda h, w: b"GIF89a not a png", "corrupt_file"),
+    ],
+)
+def test_bad_masks_are_422_naming_the_problem(
+    client: TestClient, annotator: Account, ready_scan: dict[str, object], make: object, code: str
+) -> None:
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    h, w = int(ready_scan["height"]), int(ready_scan["width"])  # type: ignore[arg-type]
+    _, tag = current(client, annotator, sid)
+    r = client.put(
+        f"/api/v1/scans/{sid}/labels",
+        files={"mask": ("m.png", make(h, w), "image/png")},  # type: ignore[operator]
+        headers={**annotator.headers, "If-Match": tag},
+    )
+    assert r.status_code == 422, r.text
+    assert r.json()["code"] == code and r.json()["detail"]
+
+
+def test_unknown_scan_and_not_ready_scan(
+    client: TestClient, annotator: Account, curator: Account, synthetic_ply: Path
+) -> None:
+    assert client.get("/api/v1/scans/987654/labels", headers=annotator.headers).status_code == 404
+    project = new_project(client, curator)
+    (scan,) = upload(client, curator, int(project["id"]), synthetic_ply)
+    r = client.get(f"/api/v1/scans/{scan['id']}/labels", headers=annotator.headers)
+    assert r.status_code == 409 and r.json()["code"] == "scan_not_ready"
+
+
+def test_verified_mask_and_progress(
+    client: TestClient, annotator: Account, ready_scan: dict[str, object]
+) -> None:
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    mask, tag = current(client, annotator, sid)
+    verified = np.zeros_like(mask)
+    verified[:5] = 1
+    r = client.put(
+        f"/api/v1/scans/{sid}/labels",
+        files={
+            "mask": ("m.png", png(mask), "image/png"),
+            "verified": ("v.png", png(verified), "image/png"),
+        },
+        headers={**annotator.headers, "If-Match": tag},
+    )
+    assert r.status_code == 200, r.text
+    assert r.json()["verified_pixels"] > 0
+    got = client.get(f"/api/v1/scans/{sid}/labels/verified.png", headers=annotator.headers)
+    assert np.array_equal(read_png(got.content) > 0, verified > 0)
+    detail = client.get(f"/api/v1/scans/{sid}", headers=annotator.headers).json()
+    assert 0 < detail["verified_pct"] < 100
+
+
+def test_layers_png_npy_etag(
+    client: TestClient, annotator: Account, ready_scan: dict[str, object]
+) -> None:
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    h, w = int(ready_scan["height"]), int(ready_scan["width"])  # type: ignore[arg-type]
+    layers = client.get(f"/api/v1/scans/{sid}/layers", headers=annotator.headers).json()
+    by_name = {layer["name"]: layer for layer in layers}
+    assert {"IRZ", "N3", "CAP", "intensity", "density", "ground_truth"} <= set(by_name)
+    r = client.get(by_name["IRZ"]["png"], headers=annotator.headers)
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    assert read_png(r.content).shape == (h, w, 3)
+    tag = r.headers["etag"]
+    again = client.get(by_name["IRZ"]["png"], headers={**annotator.headers, "If-None-Match": tag})
+    assert again.status_code == 304
+    arr = np.load(io.BytesIO(client.get(by_name["IRZ"]["npy"], headers=annotator.headers).content))
+    assert arr.shape == (3, h, w) and arr.dtype == np.float32
+    ch = np.load(
+        io.BytesIO(client.get(by_name["intensity"]["npy"], headers=annotator.headers).content)
+    )
+    assert ch.shape == (h, w)
+    assert np.array_equal(ch, arr[0])
+    rng = client.get(f"/api/v1/scans/{sid}/layers/range_m.png", headers=annotator.headers)
+    assert rng.status_code == 200
+    assert (
+        client.get(f"/api/v1/scans/{sid}/layers/nope.png", headers=annotator.headers).status_code
+        == 404
+    )
+
+
+def test_prediction_layers_and_accepting_the_pseudo_label(
+    client: TestClient, annotator: Account, curator: Account, ready_scan: dict[str, object]
+) -> None:
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    pid = int(ready_scan["project_id"])  # type: ignore[arg-type]
+    h, w = int(ready_scan["height"]), int(ready_scan["width"])  # type: ignore[arg-type]
+    state = client.app.state  # type: ignore[attr-defined]
+    rng = np.random.default_rng(0)
+    pseudo = np.full((h, w), 3, dtype=np.uint8)
+    confidence = np.where(np.arange(w)[None, :] < w // 2, 0.95, 0.5).repeat(h, 0).astype(np.float32)
+    with state.db.session_factory() as session:
+        mv = models_service.register_model_version(
+            session, project_id=pid, members=[{"name": "m0"}]
+        )
+        predictions_service.record_prediction(
+            session,
+            state.storage,
+            scan_id=sid,
+            model_version_id=mv.id,
+            maps={
+                "pseudo_label": pseudo,
+                "confidence": confidence,
+                "mutual_info": rng.random((h, w), dtype=np.float32) * 0.2,
+                "entropy": rng.random((h, w), dtype=np.float32),
+            },
+        )
+    names = [
+        layer["name"]
+        for layer in client.get(f"/api/v1/scans/{sid}/layers", headers=annotator.headers).json()
+    ]
+    assert {"pseudo_label", "confidence", "mutual_info", "entropy"} <= set(names)
+    for name in ("pseudo_label", "mutual_info", "confidence"):
+        r = client.get(f"/api/v1/scans/{sid}/layers/{name}.png", headers=annotator.headers)
+        assert r.status_code == 200 and read_png(r.content).shape == (h, w, 3)
+    detail = client.get(f"/api/v1/scans/{sid}", headers=annotator.headers).json()
+    assert detail["mean_uncertainty"] is not None and 0 < detail["mean_uncertainty"] < 0.2
+    before, tag = current(client, annotator, sid)
+    r = client.post(
+        f"/api/v1/scans/{sid}/labels/accept",
+        json={
+            "region": {"row0": 0, "col0": w - 10, "row1": 20, "col1": w + 10},
+            "min_confidence": 0.9,
+        },
+        headers={**annotator.headers, "If-Match": tag},
+    )
+    assert r.status_code == 200, r.text
+    assert r.json()["source"] == "pseudo" and r.json()["model_version_id"] == mv.id
+    after, _ = current(client, annotator, sid)
+    changed = after != before
+    # only inside the wrapped region (cols w-10..w-1 and 0..9), rows < 20, confidence >= 0.9
+    assert not changed[20:].any() and not changed[:, 10 : w - 10].any()
+    assert (after[:20, :10][before[:20, :10] != 0] == 3).all()  # confident half: accepted
+    assert np.array_equal(after[:, w - 10 :], before[:, w - 10 :])  # confidence 0.5 there

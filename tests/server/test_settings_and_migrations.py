@@ -1,0 +1,124 @@
+"""Settings from SPHERELABEL_* / .env (never at import), migrations in step with the models,
+and the ``spherelabel serve | users | db`` commands."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+
+from server.db import Base
+from server.db.migrate import current_revision, upgrade
+from server.db.session import create_db_engine
+from server.settings import Settings
+
+from .conftest import BACKENDS, fresh_database
+
+
+def test_settings_come_from_prefixed_environment(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setenv("SPHERELABEL_DATA_DIR", str(tmp_path / "d"))
+    monkeypatch.setenv("SPHERELABEL_CORS_ORIGINS", "http://a.example, http://b.example")
+    monkeypatch.setenv("SPHERELABEL_MAX_UPLOAD_BYTES", "1234")
+    s = Settings(_env_file=None)  # type: ignore[call-arg]
+    assert s.data_dir == tmp_path / "d"
+    assert s.cors_origins == ["http://a.example", "http://b.example"]
+    assert s.max_upload_bytes == 1234
+    assert s.sqlalchemy_url == f"sqlite:///{(tmp_path / 'd' / 'spherelabel.db').resolve()}"
+    assert s.huey_url.endswith("/d/queue.db")
+
+
+def test_settings_read_a_dotenv_file(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    (tmp_path / ".env").write_text("SPHERELABEL_IMPORT_DIR=/srv/scans\nSPHERELABEL_SECRET_KEY=k\n")
+    monkeypatch.chdir(tmp_path)
+    s = Settings()  # type: ignore[call-arg]
+    assert s.import_dir == Path("/srv/scans") and s.secret_bytes() == b"k"
+
+
+def test_generated_secret_is_kept(tmp_path: Path) -> None:
+    s = Settings(_env_file=None, data_dir=tmp_path)  # type: ignore[call-arg]
+    key = s.secret_bytes()
+    assert len(key) > 40 and Settings(_env_file=None, data_dir=tmp_path).secret_bytes() == key  # type: ignore[call-arg]
+    assert (tmp_path / "secret_key").stat().st_mode & 0o077 == 0
+
+
+def test_importing_the_server_creates_nothing(tmp_path: Path) -> None:
+    code = "import server.app, server.cli, server.deps, server.db.session, workers.ingest"
+    env = {**os.environ, "SPHERELABEL_DATA_DIR": str(tmp_path / "never")}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=tmp_path)
+    assert not (tmp_path / "never").exists() and not (tmp_path / "data").exists()
+
+
+def test_server_never_imports_torch_or_models() -> None:
+    code = (
+        "import sys, server.app, server.cli, workers.ingest; "
+        "from server.app import create_app; "
+        "print(','.join(m for m in ('torch', 'models') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    assert out.stdout.strip() == ""
+
+
+@pytest.mark.parametrize("kind", BACKENDS)
+def test_migrations_match_the_models(kind: str, tmp_path: Path) -> None:
+    with fresh_database(kind, tmp_path) as url:
+        engine = create_db_engine(url)
+        try:
+            upgrade(engine)
+            upgrade(engine)  # idempotent
+            assert current_revision(engine) == "0001"
+            with engine.connect() as conn:
+                diff = compare_metadata(
+                    MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata
+                )
+            assert diff == []
+            names = set(sa.inspect(engine).get_table_names())
+            assert set(Base.metadata.tables) <= names
+        finally:
+            engine.dispose()
+
+
+def run_cli(*args: str, data: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "SPHERELABEL_DATA_DIR": str(data)}
+    env.pop("SPHERELABEL_DATABASE_URL", None)
+    return subprocess.run(
+        [sys.executable, "-m", "spherelabel.cli.main", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        cwd=data.parent,
+    )
+
+
+@pytest.mark.slow
+def test_cli_db_and_users(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    up = run_cli("db", "upgrade", data=data)
+    assert up.returncode == 0 and "0001" in up.stdout
+    made = run_cli("users", "add", "ana", "--role", "curator", data=data)
+    assert made.returncode == 0 and "password:" in made.stdout  # generated and shown once
+    again = run_cli(
+        "users", "add", "ana", "--role", "curator", "--password", "long enough", data=data
+    )
+    assert (
+        again.returncode == 2 and "exists" in again.stderr and len(again.stderr.splitlines()) == 1
+    )
+    short = run_cli("users", "add", "bob", "--role", "admin", "--password", "short", data=data)
+    assert short.returncode == 2
+    bad_role = run_cli("users", "add", "bob", "--role", "boss", data=data)
+    assert bad_role.returncode == 2
+    listed = run_cli("users", "list", data=data)
+    assert "ana\tcurator" in listed.stdout
+    token = run_cli("users", "token", "ana", data=data)
+    assert token.returncode == 0 and token.stdout.startswith("slt_")
+    assert run_cli("users", "token", "ghost", data=data).returncode == 2
+    assert run_cli("serve", "--help", data=data).returncode == 0
+    assert run_cli("bench", "api", "--help", data=data).returncode == 0

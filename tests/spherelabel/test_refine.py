@@ -1,0 +1,139 @@
+"""kNN vote, Random-Forest relabelling, reprojection: measured against synthetic ground truth."""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from spherelabel.backproject import back_project, back_project_naive
+from spherelabel.bench.refine_bench import noisy_mask
+from spherelabel.maps import label_mask
+from spherelabel.projection import GridParams, Projection, project
+from spherelabel.refine import (
+    RefineParams,
+    balanced_sample,
+    class_histogram,
+    diff_mask,
+    knn_vote,
+    point_features,
+    refine,
+    reproject,
+    stage3,
+)
+from spherelabel.scan import Scan
+from spherelabel.schemas import load_schema
+from spherelabel.synthetic import SynthParams, generate_scan
+
+FAST = RefineParams(rf_trees=16, rf_n_jobs=1)
+
+
+@lru_cache(maxsize=1)
+def synthetic() -> tuple[Scan, Projection, np.ndarray]:
+    """A coarse synthetic mangrove scan (beams 0.75°, ~80 k points) on a 1.5° grid + GT mask."""
+    scan = generate_scan("mangrove", 0, SynthParams(step_v_deg=0.75, step_h_deg=0.75))
+    assert scan.labels is not None
+    proj = project(scan.scanner_xyz(), GridParams(step_v_deg=1.5, step_h_deg=1.5))
+    return scan, proj, label_mask(proj, scan.labels)
+
+
+def cheap_features(scan: Scan) -> tuple[np.ndarray, list[str]]:
+    """xyz, range, intensity: enough for the forest's mechanics without the feature kernels."""
+    xyz = scan.scanner_xyz()
+    assert scan.intensity is not None
+    table = np.c_[xyz, np.linalg.norm(xyz, axis=1), scan.intensity].astype(np.float32)
+    return table, ["x", "y", "z", "range", "intensity"]
+
+
+def test_knn_vote_fixes_an_isolated_error_and_respects_the_threshold() -> None:
+    rng = np.random.default_rng(0)
+    xyz = rng.normal(size=(300, 3)).astype(np.float32) * 0.1
+    labels = np.full(300, 1, np.uint8)
+    centre = int(np.argmin(np.linalg.norm(xyz, axis=1)))
+    labels[centre] = 2
+    labels[:5] = np.where(np.arange(5) == centre, 2, 255)  # a few unlabelled points
+    voted, majority, share = knn_vote(xyz, labels, RefineParams(knn_k=20))
+    assert voted[centre] == 1 and majority[centre] == 1 and share[centre] == 1.0
+    assert np.all(voted[labels == 255] == 255)  # unlabelled points are not relabelled
+    # a 50/50 neighbourhood never reaches a 0.8 majority: nothing changes
+    half = np.where(np.arange(300) % 2 == 0, 3, 4).astype(np.uint8)
+    voted, _, share = knn_vote(xyz, half, RefineParams(knn_k=20, vote_threshold=0.8))
+    assert np.array_equal(voted[share < 0.8], half[share < 0.8])
+
+
+def test_balanced_sample_caps_each_class() -> None:
+    labels = np.r_[np.full(1000, 1), np.full(30, 2), np.full(200, 4)].astype(np.uint8)
+    idx = balanced_sample(labels, 100, seed=0)
+    assert np.all(np.diff(idx) > 0)
+    assert np.bincount(labels[idx], minlength=5).tolist() == [0, 100, 30, 0, 100]
+    assert np.array_equal(idx, balanced_sample(labels, 100, seed=0))  # seeded
+
+
+def test_refine_from_a_noisy_mask_beats_both_back_projections() -> None:
+    scan, proj, gt = synthetic()
+    xyz, truth = scan.scanner_xyz(), scan.labels
+    assert truth is not None
+    noisy = noisy_mask(gt, 0.05, seed=0)
+    flipped = np.count_nonzero(noisy != gt)
+    assert flipped == round(0.05 * np.count_nonzero(gt != 0))
+    naive = np.mean(back_project_naive(noisy, proj) == truth)
+    bp = back_project(noisy, proj, xyz)
+    aware = np.mean(bp.labels == truth)
+    ref = refine(xyz, bp.labels, FAST, features=cheap_features(scan))
+    knn, final = np.mean(ref.knn == truth), np.mean(ref.labels == truth)
+    assert naive < aware < knn <= final, (naive, aware, knn, final)
+    assert not np.any(ref.rf_override & ~ref.suspect)  # the forest only touches suspects
+    assert not np.any(ref.core & (bp.labels == 0))  # Void is never core
+    assert ref.changed()["total_changed"] == np.count_nonzero(ref.labels != bp.labels)
+
+
+def test_forest_skipped_with_a_single_class() -> None:
+    xyz = np.random.default_rng(0).random((500, 3)).astype(np.float32)
+    ref = refine(xyz, np.full(500, 3, np.uint8), FAST, features=(xyz, ["x", "y", "z"]))
+    assert np.all(ref.labels == 3) and "forest skipped" in ref.notes[0]
+
+
+def test_reprojection_diff_and_histograms() -> None:
+    scan, proj, gt = synthetic()
+    assert scan.labels is not None
+    assert np.array_equal(reproject(scan.labels, proj), gt)  # the winner's label, 0 where empty
+    changed = scan.labels.copy()
+    winner = int(proj.winner[proj.winner >= 0][0])
+    changed[winner] = 5 if changed[winner] != 5 else 4
+    diff = diff_mask(gt, reproject(changed, proj))
+    assert np.count_nonzero(diff) == 1 and diff[tuple(proj.pixel[winner])]
+    names = load_schema("mangrove3d").names
+    hist = class_histogram(np.r_[scan.labels, [255]].astype(np.uint8), names)
+    assert sum(hist.values()) == len(scan.labels) + 1 and hist["unlabelled"] == 1
+    assert hist["Canopy"] == np.count_nonzero(scan.labels == 3)
+
+
+def test_params_validate_and_round_trip() -> None:
+    params = RefineParams(knn_k=30, rf_confidence=0.8)
+    assert RefineParams.model_validate(json.loads(params.model_dump_json())) == params
+    with pytest.raises(ValidationError):
+        RefineParams(knn_k=0)
+    with pytest.raises(ValidationError):
+        RefineParams(extra_field=1)  # type: ignore[call-arg]
+
+
+@pytest.mark.slow
+def test_stage3_with_multiscale_features_recovers_the_ground_truth() -> None:
+    """The whole Stage 3 (real features at two radii) from the GT and from a noisy mask."""
+    scan, proj, gt = synthetic()
+    xyz, truth = scan.scanner_xyz(), scan.labels
+    assert truth is not None
+    feats = point_features(xyz, scan.intensity, FAST.feature_radii_m)
+    assert feats[0].shape == (len(xyz), len(feats[1])) and np.isfinite(feats[0]).all()
+    assert {"nx", "linearity@0.1", "verticality@0.3", "intensity"} <= set(feats[1])
+    for mask in (gt, noisy_mask(gt, 0.05, seed=1)):
+        naive = np.mean(back_project_naive(mask, proj) == truth)
+        result = stage3(mask, proj, xyz, intensity=scan.intensity, refine_params=FAST)
+        final = np.mean(result.labels == truth)
+        assert final > naive + 0.02, (final, naive)
+        before = reproject(result.backprojection.labels, proj)
+        assert np.array_equal(result.diff, before != result.refined_mask)
+        assert result.refined_mask.shape == proj.shape
