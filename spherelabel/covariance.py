@@ -9,6 +9,11 @@ size (N, k) is ever allocated.
 Adaptive radius: the (k+1)-th smallest distance (the k-th neighbour, itself excluded) gives
 r_i = clamp(scale · d_(k), r_min, r_max); the ``max_neighbors`` nearest within r_i are kept.
 No ``fastmath``: the smallest eigenvalue of a plane is ~1e-6 of the largest.
+
+Development note: numba's on-disk cache (``cache=True``) keys a kernel on its own file only, and
+the kernel embeds the code it calls from spherelabel.search, .neighbours and .eigen: after editing
+those, delete ``spherelabel/__pycache__/*.nbi`` and ``*.nbc`` (installs rewrite every file, so
+they recompile by themselves).
 """
 
 from __future__ import annotations
@@ -83,11 +88,10 @@ def feature_kernel(
         cbox = np.empty((6, n_leaves), dtype=np.float64)
         rbox = np.empty((6, n_leaves), dtype=np.float64)
         rstart = np.empty(n_leaves + 1, dtype=np.int64)
-        far = np.empty(n_leaves, dtype=np.float64)
         passing = np.empty(n_leaves, dtype=np.int64)
+        far = np.empty(n_leaves, dtype=np.float64)
         cpts = np.empty((3, 4096), dtype=np.float64)
         ck = np.empty(4096, dtype=np.int64)
-        dist = np.empty(4096, dtype=np.float64)
         sd = np.empty(4096, dtype=np.float64)
         so = np.empty(4096, dtype=np.int64)
         sk = np.empty(4096, dtype=np.int64)
@@ -100,7 +104,7 @@ def feature_kernel(
             if nc * B > ck.shape[0]:
                 size = max(nc * B, 2 * ck.shape[0])
                 cpts = np.empty((3, size), dtype=np.float64)
-                ck, dist = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.float64)
+                ck = np.empty(size, dtype=np.int64)
                 sd, so = np.empty(size, dtype=np.float64), np.empty(size, dtype=np.int64)
                 sk = np.empty(size, dtype=np.int64)
             runs = gather_blocks(pts, key, lo, hi, cand, nc, cbox, cpts, ck, rbox, rstart)
@@ -120,7 +124,6 @@ def feature_kernel(
                     passing,
                     cpts,
                     ck,
-                    dist,
                     sd,
                     so,
                     sk,

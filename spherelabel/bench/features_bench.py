@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -112,43 +113,43 @@ def run(
     scaling: bool = True,
     jak_timeout: float = 240.0,
     workdir: Path = WORKDIR,
+    blas_threads: int | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """Measure every case, write JSON and the tables (docs/benchmarks.md); returns the results."""
+    """Measure every case, write JSON and the tables (docs/benchmarks.md); returns the results.
+
+    ``blas_threads``: OPENBLAS_NUM_THREADS of every worker (None: the environment's).
+    """
     load_start = os.getloadavg()
     log("preparing inputs")
     cases = prepare(workdir, input_file=input_file, points=points, scaling=scaling)
     results: dict[str, Any] = {
+        "blas_threads": blas_threads or os.environ.get("OPENBLAS_NUM_THREADS", "default"),
         "radius": RADIUS,
         "max_neighbors": MAX_NN,
         "repeat": repeat,
         "cases": {},
     }
+    measure = partial(run_task, blas_threads=blas_threads)
     for name, path in cases["main"].items():
         case: dict[str, Any] = {}
         for task in ["stage1", "pgeof", "open3d"]:
             log(f"{name}: {task}")
-            case[task] = run_task(
-                {"task": task, "input": str(path), "repeat": repeat}, timeout=1800
-            )
+            case[task] = measure({"task": task, "input": str(path), "repeat": repeat}, timeout=1800)
         log(f"{name}: jakteristics (timeout {jak_timeout:.0f} s)")
-        jak = run_task({"task": "jakteristics", "input": str(path)}, timeout=jak_timeout)
+        jak = measure({"task": "jakteristics", "input": str(path)}, timeout=jak_timeout)
         if "error" in jak:
-            sub = run_task(
-                {"task": "jakteristics", "input": str(path), "subsample": JAK_SUBSAMPLE},
-                timeout=jak_timeout,
-            )
-            jak = {**jak, "subsample": sub}
+            spec = {"task": "jakteristics", "input": str(path), "subsample": JAK_SUBSAMPLE}
+            jak = {**jak, "subsample": measure(spec, timeout=jak_timeout)}
         case["jakteristics"] = jak
         log(f"{name}: accuracy")
-        case["accuracy"] = run_task({"task": "accuracy", "input": str(path)}, timeout=1800)
+        case["accuracy"] = measure({"task": "accuracy", "input": str(path)}, timeout=1800)
         results["cases"][name] = case
     results["scaling"] = {}
     for name, path in cases["scaling"].items():
         log(f"scaling {name}")
-        results["scaling"][name] = run_task(
-            {"task": "stage1", "input": str(path), "repeat": repeat}, timeout=1800
-        )
+        spec = {"task": "stage1", "input": str(path), "repeat": repeat}
+        results["scaling"][name] = measure(spec, timeout=1800)
     results["load_average"] = {"start": load_start, "end": os.getloadavg()}
     results["numba_threads"] = _numba_threads()
     tables = _tables(results)
@@ -160,7 +161,8 @@ def run(
         f"{repeat} runs. Anchors on the same points and neighbourhood in the same run. "
         "Load average "
         f"{load_start[0]:.1f} at the start, {results['load_average']['end'][0]:.1f} at the end "
-        "(the 2 cores are shared: compare ratios, not absolute times). Scaling: 0.2 M = an azimuth "
+        f"(the 2 cores are shared: compare ratios, not absolute times). OPENBLAS_NUM_THREADS: "
+        f"{results['blas_threads']}. Scaling: 0.2 M = an azimuth "
         "quarter of the 0.8 M synthetic scan, 3.2 M = four synthetic scans (seeds 0–3) 60 m apart."
     )
     write_results("features", results, tables, json_path=json_path, notes=notes)

@@ -9,6 +9,7 @@ allocation, not only Python's) before and after the timed runs.
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -55,6 +56,7 @@ def _stage1(xyz: np.ndarray, intensity: np.ndarray, grid_kw: dict[str, Any]) -> 
     scan = Scan(xyz=xyz, intensity=intensity)
     t0 = time.perf_counter()
     local = scan.scanner_xyz()
+    ts = time.perf_counter()
     proj = project(local, GridParams(**grid_kw))
     t1 = time.perf_counter()
     params = FeatureParams(radius=RADIUS, max_neighbors=MAX_NN)
@@ -62,7 +64,13 @@ def _stage1(xyz: np.ndarray, intensity: np.ndarray, grid_kw: dict[str, Any]) -> 
     t2 = time.perf_counter()
     build_cube(scan, proj, feats, params=MapParams(), feature_params=params)
     t3 = time.perf_counter()
-    return {"projection": t1 - t0, "features": t2 - t1, "maps": t3 - t2, "total": t3 - t0}
+    return {
+        "scanner_xyz": ts - t0,
+        "projection": t1 - ts,
+        "features": t2 - t1,
+        "maps": t3 - t2,
+        "total": t3 - t0,
+    }
 
 
 def _pgeof(xyz: np.ndarray) -> dict[str, float]:
@@ -211,11 +219,22 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def run_task(spec: dict[str, Any], *, timeout: float) -> dict[str, Any]:
-    """``worker(spec)`` in a fresh interpreter; {'error': ...} on failure or timeout."""
+def run_task(
+    spec: dict[str, Any], *, timeout: float, blas_threads: int | None = None
+) -> dict[str, Any]:
+    """``worker(spec)`` in a fresh interpreter; {'error': ...} on failure or timeout.
+
+    ``blas_threads`` sets OPENBLAS_NUM_THREADS for it (numpy's matrix products; numba's own
+    threads are unaffected).
+    """
     cmd = [sys.executable, "-m", "spherelabel.bench.features_tasks", json.dumps(spec)]
+    env = dict(os.environ)
+    if blas_threads:
+        env["OPENBLAS_NUM_THREADS"] = str(blas_threads)
     try:
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+        done = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=timeout, check=False, env=env
+        )
     except subprocess.TimeoutExpired:
         return {"error": f"timeout after {timeout:.0f} s"}
     if done.returncode != 0:

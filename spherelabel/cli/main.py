@@ -18,13 +18,17 @@ from ..errors import SphereLabelError
 
 COMMAND_MODULES: list[str] = [
     # one line per module that registers subcommands; keep sorted
+    "models.cli",
+    "models.experiments_cli",
     "server.cli",
     "spherelabel.cli.frontend_bench",
     "spherelabel.cli.io_commands",
     "spherelabel.cli.project",
+    "spherelabel.cli.report",
     "spherelabel.cli.stage1_bench",
     "spherelabel.cli.stage3",
     "spherelabel.cli.synth",
+    "workers.cli",
     "workers.demo",
 ]
 
@@ -37,7 +41,10 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="spherelabel", description=__doc__.splitlines()[0])
+    parser = OneLineParser(
+        prog="spherelabel",
+        description="SphereLabel: human-in-the-loop semantic labelling of TLS scans on spherical maps.",
+    )
     parser.add_argument("--version", action="version", version="spherelabel 0.1.0")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     bench = sub.add_parser(

@@ -37,6 +37,12 @@ def register_bench(bench: Any) -> None:
         help="give up on jakteristics after S seconds, then run it on a 100 k subsample",
     )
     p.add_argument(
+        "--blas-threads",
+        type=int,
+        metavar="N",
+        help="OPENBLAS_NUM_THREADS for every measurement (default: the environment's)",
+    )
+    p.add_argument(
         "--workdir",
         type=Path,
         default=Path("/tmp/spherelabel-bench-features"),
@@ -62,6 +68,7 @@ def _bench_features(args: argparse.Namespace) -> int:
         scaling=not args.no_scaling and not args.input,
         jak_timeout=args.jakteristics_timeout,
         workdir=args.workdir,
+        blas_threads=args.blas_threads,
         log=lambda line: print(f"bench features: {line}", file=sys.stderr, flush=True),
     )
     return 0

@@ -1,0 +1,98 @@
+"""The training loss: 0.5 Dice + 0.5 cross-entropy (paper, Eqs. S2), with per-pixel weights.
+
+A pixel's weight is 1 for a human-verified label, a smaller value for a confident pseudo-label and 0
+for everything the loss must not see: label 255 (not labelled), Void (no return; known from the
+density map), tile buffers and padding. Weight-0 pixels get exactly zero gradient.
+
+The Void class never competes: its logit is masked out before the softmax, because a pixel with a
+return is never Void and a pixel without one is Void by definition (``void_logits``).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from spherelabel.scan import UNLABELLED
+
+_MASKED = -1.0e9  # finite, so a weight-0 pixel whose target is the masked class stays NaN-free
+
+
+def void_logits(logits: torch.Tensor, void_id: int) -> torch.Tensor:
+    """(B, K, h, w) logits with class ``void_id`` set to a large negative value (float32)."""
+    out = logits.float().clone()
+    out[:, void_id] = _MASKED
+    return out
+
+
+def pixel_weights(
+    labels: torch.Tensor,
+    void: torch.Tensor,
+    *,
+    void_id: int,
+    verified: torch.Tensor | None = None,
+    confidence: torch.Tensor | None = None,
+    threshold: float = 0.9,
+    pseudo_weight: float = 0.3,
+) -> torch.Tensor:
+    """Per-pixel loss weights (same shape as ``labels``, float32).
+
+    Args:
+        labels: (…, H, W) uint8/int64 class ids; 255 = not labelled.
+        void: (…, H, W) bool, True where the pixel has no return.
+        void_id: the schema's Void class id; a pixel labelled Void is not learnt from.
+        verified: (…, H, W) bool, True where a human set or checked the label; None = every label
+            is a human label. Other labelled pixels are pseudo-labels.
+        confidence: (…, H, W) float in [0, 1], the ensemble confidence of each pseudo-label;
+            None = pseudo-labels were thresholded already.
+        threshold: pseudo-labels below this confidence get weight 0.
+        pseudo_weight: the weight of a pseudo-label at or above ``threshold``.
+    """
+    labels = labels.long()
+    weight = ((labels != UNLABELLED) & (labels != void_id) & ~void).float()
+    if verified is None:
+        return weight
+    pseudo = torch.full_like(weight, pseudo_weight)
+    if confidence is not None:
+        pseudo = torch.where(confidence >= threshold, pseudo, torch.zeros_like(pseudo))
+    return torch.where(verified, weight, weight * pseudo)
+
+
+def dice_ce_loss(
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    weight: torch.Tensor,
+    *,
+    void_id: int,
+    dice_share: float = 0.5,
+    eps: float = 1.0e-6,
+) -> torch.Tensor:
+    """``dice_share`` · Dice + (1 − ``dice_share``) · CE over weighted pixels (scalar tensor).
+
+    Args:
+        logits: (B, K, h, w) raw network outputs (any float dtype; computed in float32).
+        labels: (B, h, w) integer class ids (any value where ``weight`` is 0).
+        weight: (B, h, w) float32 >= 0, from ``pixel_weights`` times the tile-core mask.
+
+    CE is the weighted mean of −log p(label). Dice is Eq. S2 per class, Σw·p·g over
+    (Σw·p + Σw·g), averaged over the classes present (weight > 0) in the batch; it is 0 (and only
+    CE remains) when no pixel has weight.
+    """
+    k = logits.shape[1]
+    logp = F.log_softmax(void_logits(logits, void_id), dim=1)
+    target = torch.where(weight > 0, labels.long(), torch.zeros_like(labels, dtype=torch.long))
+    target = target.clamp(0, k - 1)
+    total = weight.sum()
+    nll = -logp.gather(1, target[:, None]).squeeze(1)
+    ce = (weight * nll).sum() / total.clamp_min(eps)
+
+    prob = logp.exp()
+    onehot = F.one_hot(target, k).permute(0, 3, 1, 2).float()
+    w = weight[:, None]
+    inter = (w * prob * onehot).sum(dim=(0, 2, 3))
+    denom = (w * prob).sum(dim=(0, 2, 3)) + (w * onehot).sum(dim=(0, 2, 3))
+    present = (w * onehot).sum(dim=(0, 2, 3)) > 0
+    if not bool(present.any()):
+        return (1.0 - dice_share) * ce + 0.0 * logits.sum()
+    dice = 1.0 - 2.0 * inter[present] / denom[present].clamp_min(eps)
+    return dice_share * dice.mean() + (1.0 - dice_share) * ce

@@ -1,0 +1,394 @@
+"""The simulated-annotator benchmark: which correction strategy buys the most mIoU per pixel?
+
+Protocol (``run_simulation``):
+1. a pool of ``pool_scans`` scans with ground truth, seeded with ``seed_pixels`` ground-truth
+   pixels each (random small blocks, the same seeds for every strategy), and ``test_scans``
+   held-out, fully labelled scans;
+2. round 0: the ensemble is trained from scratch on the seed labels (once, shared by all
+   strategies) and scored on the test scans;
+3. each round, per strategy: the ensemble predicts the pool, the strategy picks up to ``budget``
+   pixels over the pool (``spherelabel.oracle``), the oracle copies the ground truth there, the
+   ensemble is fine-tuned (warm start from its last checkpoints, ``finetune_epochs``) and scored;
+4. the reference: the ensemble trained once from scratch on the fully labelled pool
+   (``full_epochs``, by default as many epochs as a strategy's whole run); the pixels each
+   strategy needs to reach ``target`` (95 %) of its mIoU are interpolated on its curve;
+5. data efficiency (the paper's Fig. data-efficiency): ensembles trained from scratch on the first
+   ``n`` fully labelled pool scans for each ``n`` in ``efficiency_sizes`` (the reference is
+   ``n = pool_scans``).
+
+mIoU is without Void (Void is known from the density map and scores 1 trivially), over the test
+scans' pixels with a return. Training uses no validation scans (the best epoch by training loss).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from spherelabel.errors import ConfigError
+from spherelabel.oracle import STRATEGIES, OracleParams, PoolScan, annotate, empty_labels
+from spherelabel.oracle import seed_labels as seed_scan
+from spherelabel.oracle import select as select_pixels
+from spherelabel.scan import UNLABELLED
+from spherelabel.schemas import ClassSchema, load_schema
+
+from .dataset import ScanSample
+from .experiment import (
+    Ensemble,
+    LogFn,
+    member_list,
+    predict_all,
+    quiet,
+    score_predictions,
+    synthetic_samples,
+    train_ensemble,
+)
+from .infer import resolve_device
+from .tiling import TileParams
+from .train import TrainParams
+
+CPU_MEMBERS: tuple[str, ...] = ("unet_tiny", "segformer_mitb0", "deeplabv3p_mnv2")
+
+
+class SimulateParams(BaseModel):
+    """Benchmark settings; the defaults run in well under 30 min on 2 CPU cores."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    strategies: list[str] = Field(default_factory=lambda: ["uncertainty", "random", "entropy"])
+    rounds: int = Field(default=3, ge=1)
+    budget: int = Field(default=4000, ge=1, description="pixels per round, whole pool")
+    seed_pixels: int = Field(default=400, ge=1, description="seed pixels per pool scan")
+    seed_block: int = Field(default=4, ge=1, description="side of the seed blocks (pixels)")
+    pool_scans: int = Field(default=4, ge=1)
+    test_scans: int = Field(default=2, ge=1)
+    preset: str = "mangrove"
+    step_deg: float = Field(default=1.0, gt=0, le=5)
+    stack: str = "IRZ_N3_CAP"
+    members: list[str] = Field(default_factory=lambda: list(CPU_MEMBERS))
+    epochs: int = Field(default=8, ge=1, description="round-0 training from scratch")
+    finetune_epochs: int = Field(default=3, ge=1)
+    full_epochs: int | None = Field(default=None, ge=1, description="None: epochs + rounds·ft")
+    lr: float = Field(default=3e-3, gt=0)
+    finetune_lr: float | None = Field(default=None, gt=0, description="None: lr")
+    batch_size: int = Field(default=4, ge=2)
+    tiles: TileParams = TileParams(n_tiles=4, buffer=16)
+    self_train: bool = Field(default=False, description="also learn from confident pseudo-labels")
+    efficiency_sizes: list[int] = Field(default_factory=lambda: [1, 2])
+    target: float = Field(default=0.95, gt=0, le=1)
+    oracle: OracleParams = OracleParams()
+    seed: int = 0
+    device: str = "auto"
+
+    @field_validator("strategies")
+    @classmethod
+    def _known(cls, value: list[str]) -> list[str]:
+        bad = [s for s in value if s not in STRATEGIES]
+        if bad or not value or len(set(value)) != len(value):
+            raise ValueError(f"strategies {value}: name each of {', '.join(STRATEGIES)} once")
+        return value
+
+    @property
+    def reference_epochs(self) -> int:
+        return self.full_epochs or self.epochs + self.rounds * self.finetune_epochs
+
+    def train_params(self, *, epochs: int, lr: float | None = None) -> TrainParams:
+        return TrainParams(
+            epochs=epochs,
+            patience=epochs,
+            lr=lr or self.lr,
+            batch_size=self.batch_size,
+            tiles=self.tiles,
+            seed=self.seed,
+            device=self.device,
+        )
+
+
+def pixels_to_reach(curve: Sequence[dict[str, Any]], target: float) -> float | None:
+    """Pixels annotated where the curve first reaches ``target`` mIoU (linear between rounds);
+    None when it never does."""
+    prev = None
+    for point in curve:
+        y = point["miou_no_void"]
+        if y is not None and y >= target:
+            if prev is None or prev["miou_no_void"] is None:
+                return float(point["pixels"])
+            x0, y0 = prev["pixels"], prev["miou_no_void"]
+            t = (target - y0) / (y - y0) if y > y0 else 1.0
+            return float(x0 + t * (point["pixels"] - x0))
+        prev = point
+    return None
+
+
+def _pool(samples: Sequence[ScanSample], schema: ClassSchema) -> list[PoolScan]:
+    void_id = 0 if schema.void is None else schema.void
+    pool = []
+    for s in samples:
+        if s.labels is None:
+            raise ConfigError(f"pool scan {s.name} has no ground truth")
+        pool.append(PoolScan(s.name, s.labels, s.void, empty_labels(s.void, void_id)))
+    return pool
+
+
+def _training_set(
+    samples: Sequence[ScanSample],
+    pool: Sequence[PoolScan],
+    stats: Sequence[Any] | None,
+) -> list[ScanSample]:
+    """The pool as the annotators left it; with ``stats``, unlabelled pixels carry pseudo-labels."""
+    out = []
+    for i, (s, p) in enumerate(zip(samples, pool, strict=True)):
+        if stats is None:
+            out.append(replace(s, labels=p.labels.copy(), verified=None, confidence=None))
+            continue
+        human = (p.labels != UNLABELLED) | p.void
+        labels = np.where(human, p.labels, stats[i].pseudo_label).astype(np.uint8)
+        conf = np.where(human, 1.0, stats[i].confidence).astype(np.float32)
+        out.append(replace(s, labels=labels, verified=human, confidence=conf))
+    return out
+
+
+def _point(
+    round_: int, pool: Sequence[PoolScan], corrected: int, scores: dict[str, Any], train_s: float
+) -> dict[str, Any]:
+    keys = ("miou_no_void", "miou", "oacc", "macc", "auprc_mi", "mean_mi")
+    return {
+        "round": round_,
+        "pixels": sum(p.labelled_pixels for p in pool),
+        "corrected": corrected,
+        **{k: scores.get(k) for k in keys},
+        "iou": scores.get("iou"),
+        "train_s": train_s,
+    }
+
+
+def run_simulation(
+    params: SimulateParams,
+    *,
+    pool_samples: Sequence[ScanSample] | None = None,
+    test_samples: Sequence[ScanSample] | None = None,
+    schema: ClassSchema | None = None,
+    work_dir: Path | None = None,
+    log: LogFn = quiet,
+) -> dict[str, Any]:
+    """Run the benchmark (module docstring); returns JSON-ready results.
+
+    pool_samples/test_samples: labelled scans to use instead of synthetic ones (both or neither).
+    work_dir: where checkpoints go (kept); default a temporary folder removed at the end.
+    """
+    names = member_list(params.members)
+    device = resolve_device(params.device)
+    t_start = time.perf_counter()
+    if (pool_samples is None) != (test_samples is None):
+        raise ConfigError("give both pool and test scans, or neither (synthetic)")
+    if pool_samples is None or test_samples is None:
+        n = params.pool_scans + params.test_scans
+        log(f"generating {n} synthetic {params.preset} scans at {params.step_deg}°")
+        samples = synthetic_samples(
+            params.preset,
+            range(params.seed, params.seed + n),
+            step_deg=params.step_deg,
+            stacks=[params.stack],
+        )
+        pool_samples, test_samples = samples[: params.pool_scans], samples[params.pool_scans :]
+        schema = schema or load_schema(str(samples[0].manifest["source"]["schema"]))
+    if schema is None:
+        raise ConfigError("a class schema is needed for the given scans")
+    own_dir = work_dir is None
+    root = Path(tempfile.mkdtemp(prefix="spherelabel-simulate-")) if work_dir is None else work_dir
+    try:
+        return _run(
+            params,
+            names,
+            list(pool_samples),
+            list(test_samples),
+            schema,
+            root,
+            device,
+            log,
+            t_start,
+        )
+    finally:
+        if own_dir:
+            shutil.rmtree(root, ignore_errors=True)
+
+
+def _run(
+    params: SimulateParams,
+    names: list[str],
+    pool_samples: list[ScanSample],
+    test_samples: list[ScanSample],
+    schema: ClassSchema,
+    root: Path,
+    device: Any,
+    log: LogFn,
+    t_start: float,
+) -> dict[str, Any]:
+    def stamp(text: str) -> None:
+        log(f"[{time.perf_counter() - t_start:6.0f} s] {text}")
+
+    rng = np.random.default_rng(params.seed)
+    seeded = _pool(pool_samples, schema)
+    for p in seeded:
+        seed_scan(p, params.seed_pixels, side=params.seed_block, rng=rng)
+    pool_pixels = sum(int(np.count_nonzero(p.annotatable())) + p.labelled_pixels for p in seeded)
+    first = params.train_params(epochs=params.epochs)
+    tune = params.train_params(epochs=params.finetune_epochs, lr=params.finetune_lr)
+
+    stamp(f"round 0: training {', '.join(names)} on {len(seeded)} seeded scans")
+    base = train_ensemble(
+        names,
+        _training_set(pool_samples, seeded, None),
+        [],
+        schema=schema,
+        stack=params.stack,
+        params=first,
+        out_dir=root / "round0",
+    )
+    base_stats, _ = predict_all(base, test_samples, device=device)
+    start = _point(0, seeded, 0, score_predictions(base_stats, test_samples, schema), base.train_s)
+    stamp(f"round 0: mIoU {start['miou_no_void']:.4f} at {start['pixels']} pixels")
+
+    strategies: dict[str, Any] = {}
+    for strategy in params.strategies:
+        pool = [replace(p, labels=p.labels.copy()) for p in seeded]
+        ensemble: Ensemble = base
+        prev_dir = root / "round0"
+        curve = [start]
+        srng = np.random.default_rng([params.seed, STRATEGIES.index(strategy)])
+        for r in range(1, params.rounds + 1):
+            stats, _ = predict_all(ensemble, pool_samples, device=device)
+            picks = select_pixels(
+                strategy, pool, stats, params.budget, params=params.oracle, rng=srng
+            )
+            done = [
+                annotate(p, m, st.pseudo_label) for p, m, st in zip(pool, picks, stats, strict=True)
+            ]
+            out_dir = root / strategy / f"round{r}"
+            train = _training_set(pool_samples, pool, stats if params.self_train else None)
+            ensemble = train_ensemble(
+                names,
+                train,
+                [],
+                schema=schema,
+                stack=params.stack,
+                params=tune,
+                out_dir=out_dir,
+                init_dir=prev_dir,
+            )
+            if prev_dir != root / "round0":
+                shutil.rmtree(prev_dir, ignore_errors=True)
+            prev_dir = out_dir
+            test_stats, _ = predict_all(ensemble, test_samples, device=device)
+            scores = score_predictions(test_stats, test_samples, schema)
+            point = _point(r, pool, sum(d.corrected for d in done), scores, ensemble.train_s)
+            point["round_pixels"] = sum(d.annotated for d in done)
+            curve.append(point)
+            stamp(
+                f"{strategy} round {r}: +{point['round_pixels']} pixels "
+                f"({point['corrected']} corrected), mIoU {point['miou_no_void']:.4f}"
+            )
+        strategies[strategy] = {"curve": curve}
+
+    stamp(f"reference: {len(pool_samples)} fully labelled scans, {params.reference_epochs} epochs")
+    efficiency = []
+    sizes = sorted({n for n in params.efficiency_sizes if 0 < n < len(pool_samples)})
+    reference: dict[str, Any] = {}
+    for n in [*sizes, len(pool_samples)]:
+        full = train_ensemble(
+            names,
+            pool_samples[:n],
+            [],
+            schema=schema,
+            stack=params.stack,
+            params=params.train_params(epochs=params.reference_epochs),
+            out_dir=root / f"full{n}",
+        )
+        full_stats, infer_s = predict_all(full, test_samples, device=device)
+        scores = score_predictions(full_stats, test_samples, schema)
+        row = {
+            "scans": n,
+            "pixels": int(
+                sum(
+                    np.count_nonzero(~s.void & (s.labels != UNLABELLED))
+                    for s in pool_samples[:n]
+                    if s.labels is not None
+                )
+            ),
+            **{
+                k: scores.get(k)
+                for k in (
+                    "miou_no_void",
+                    "miou",
+                    "oacc",
+                    "macc",
+                    "macc_no_void",
+                    "auprc_mi",
+                    "auprc_entropy",
+                    "mean_mi",
+                )
+            },
+            "train_s": full.train_s,
+        }
+        efficiency.append(row)
+        stamp(f"{n} fully labelled scan(s): mIoU {row['miou_no_void']:.4f}")
+        shutil.rmtree(root / f"full{n}", ignore_errors=True)
+        if n == len(pool_samples):
+            reference = {**row, "iou": scores.get("iou"), "infer_s_per_scan": infer_s}
+    target = params.target * float(reference["miou_no_void"] or 0.0)
+    for result in strategies.values():
+        result["pixels_to_target"] = pixels_to_reach(result["curve"], target)
+    return {
+        "params": params.model_dump(),
+        "classes": schema.names,
+        "pool": [s.name for s in pool_samples],
+        "test": [s.name for s in test_samples],
+        "grid": list(pool_samples[0].shape),
+        "pool_pixels": pool_pixels,
+        "reference": reference,
+        "target_miou": target,
+        "strategies": strategies,
+        "comparison": compare(strategies),
+        "efficiency": efficiency,
+        "seconds": time.perf_counter() - t_start,
+    }
+
+
+def compare(strategies: dict[str, Any], *, base: str = "random") -> dict[str, Any]:
+    """For each strategy against ``base`` at the same rounds (equal pixel budgets): the mean mIoU
+    gain over rounds >= 1, rounds better, and the gain at equal pixels by interpolation."""
+    if base not in strategies:
+        return {}
+    ref = strategies[base]["curve"][1:]
+    out = {}
+    for name, result in strategies.items():
+        if name == base:
+            continue
+        curve = result["curve"][1:]
+        gains = [
+            a["miou_no_void"] - b["miou_no_void"]
+            for a, b in zip(curve, ref, strict=False)
+            if a["miou_no_void"] is not None and b["miou_no_void"] is not None
+        ]
+        xs = [p["pixels"] for p in ref]
+        ys = [p["miou_no_void"] for p in ref]
+        at_equal = [
+            p["miou_no_void"] - float(np.interp(p["pixels"], xs, ys))
+            for p in curve
+            if p["miou_no_void"] is not None and None not in ys
+        ]
+        out[f"{name}_vs_{base}"] = {
+            "mean_gain": float(np.mean(gains)) if gains else None,
+            "rounds_better": int(sum(g > 0 for g in gains)),
+            "rounds": len(gains),
+            "mean_gain_equal_pixels": float(np.mean(at_equal)) if at_equal else None,
+        }
+    return out

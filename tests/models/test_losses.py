@@ -1,0 +1,70 @@
+"""Dice + CE loss: the paper's formula, per-pixel weights, no gradient where nothing is learnt."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from models.losses import dice_ce_loss, pixel_weights
+
+VOID = 0
+
+
+def test_ignored_void_and_padding_pixels_get_no_gradient() -> None:
+    torch.manual_seed(0)
+    labels = torch.randint(1, 6, (2, 8, 10))
+    labels[0, :2] = 255  # not labelled
+    void = torch.zeros(2, 8, 10, dtype=torch.bool)
+    void[1, :, :3] = True  # no return
+    labels[void] = VOID
+    weight = pixel_weights(labels, void, void_id=VOID)
+    weight[:, -1] = 0.0  # e.g. a tile buffer
+    logits = torch.randn(2, 6, 8, 10, requires_grad=True)
+    dice_ce_loss(logits, labels, weight, void_id=VOID).backward()
+    grad = logits.grad.abs().sum(dim=1)
+    assert torch.all(grad[weight == 0] == 0)
+    assert torch.all(grad[weight > 0] > 0)
+    assert torch.all(logits.grad[:, VOID] == 0)  # Void never competes
+
+
+def test_loss_is_half_dice_half_cross_entropy() -> None:
+    torch.manual_seed(1)
+    labels = torch.randint(1, 4, (1, 5, 7))
+    weight = torch.ones(1, 5, 7)
+    logits = torch.randn(1, 4, 5, 7)
+    p = torch.softmax(logits[:, 1:], 1)  # Void (class 0) is not a candidate
+    p = torch.cat([torch.zeros(1, 1, 5, 7), p], 1)
+    g = torch.nn.functional.one_hot(labels, 4).permute(0, 3, 1, 2).float()
+    ce = -torch.log((g * p).sum(1)).mean()
+    present = [c for c in range(4) if g[:, c].sum() > 0]
+    dice = [1 - 2 * (p[:, c] * g[:, c]).sum() / (p[:, c].sum() + g[:, c].sum()) for c in present]
+    expected = 0.5 * torch.stack(dice).mean() + 0.5 * ce
+    got = dice_ce_loss(logits, labels, weight, void_id=VOID)
+    assert math.isclose(float(got), float(expected), rel_tol=1e-5)
+
+
+def test_pseudo_labels_count_less_and_only_when_confident() -> None:
+    labels = torch.tensor([[1, 2, 3, 255, 0]])
+    void = torch.tensor([[False, False, False, False, True]])
+    verified = torch.tensor([[True, False, False, False, False]])
+    confidence = torch.tensor([[1.0, 0.95, 0.5, 0.99, 1.0]])
+    w = pixel_weights(
+        labels,
+        void,
+        void_id=VOID,
+        verified=verified,
+        confidence=confidence,
+        threshold=0.9,
+        pseudo_weight=0.25,
+    )
+    assert w.tolist() == [[1.0, 0.25, 0.0, 0.0, 0.0]]
+
+
+def test_loss_without_any_weighted_pixel_is_zero_and_finite() -> None:
+    logits = torch.randn(1, 3, 4, 4, requires_grad=True)
+    loss = dice_ce_loss(
+        logits, torch.zeros(1, 4, 4, dtype=torch.long), torch.zeros(1, 4, 4), void_id=VOID
+    )
+    loss.backward()
+    assert float(loss.detach()) == 0.0 and torch.all(logits.grad == 0)

@@ -1,0 +1,140 @@
+"""Training a member: it learns, stops early, reports progress, warm starts, is reproducible."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from models.tiling import TileParams
+from models.train import EpochReport, TrainParams, augment, train_member
+from spherelabel import metrics
+from spherelabel.errors import ConfigError
+from spherelabel.schemas import ClassSchema
+
+from .conftest import toy_scan
+
+TILES = TileParams(n_tiles=3, buffer=16)
+
+
+def _params(**kw: object) -> TrainParams:
+    base = dict(epochs=15, patience=15, lr=1e-2, batch_size=3, tiles=TILES, device="cpu")
+    return TrainParams(**(base | kw))
+
+
+def test_tiny_member_learns_better_than_a_constant_predictor(schema: ClassSchema) -> None:
+    train, val = [toy_scan("a", 0), toy_scan("b", 1)], [toy_scan("c", 2)]
+    reports: list[EpochReport] = []
+    fractions: list[float] = []
+    result = train_member(
+        "unet_tiny",
+        train,
+        val,
+        schema=schema,
+        stack="IRZ_N3_CAP",
+        params=_params(),
+        on_epoch=reports.append,
+        progress=lambda f, m: fractions.append(f),
+    )
+    learnt = result.meta.metrics["val"]["miou_no_void"]
+    truth, keep = val[0].labels, ~val[0].void
+    majority = np.bincount(truth[keep]).argmax()
+    constant = np.full_like(truth, majority)
+    cm = metrics.confusion_matrix(constant, truth, schema.num_classes, mask=keep)
+    baseline = metrics.miou(cm, include_void=False)
+    assert learnt > 0.5 and learnt > 2.5 * baseline, (learnt, baseline)
+    assert [r.epoch for r in reports] == list(range(1, 16)) and fractions[-1] == 1.0
+    assert reports[-1].train_loss < reports[0].train_loss
+    best = max(reports, key=lambda r: r.score)
+    assert result.best_epoch == best.epoch and result.meta.metrics["epochs_run"] == 15
+
+
+def test_early_stopping_keeps_the_best_epoch(schema: ClassSchema) -> None:
+    train, val = [toy_scan("a", 0)], [toy_scan("c", 2)]
+    result = train_member(
+        "unet_tiny",
+        train,
+        val,
+        schema=schema,
+        stack="IRZ",
+        params=_params(epochs=30, patience=1, lr=1e-1),
+    )
+    scores = [h.score for h in result.history]
+    assert len(scores) < 30
+    assert result.best_epoch == int(np.argmax(scores)) + 1
+    assert scores[-1] <= max(scores)
+
+
+def test_same_seed_same_training(schema: ClassSchema) -> None:
+    runs = [
+        train_member(
+            "unet_tiny",
+            [toy_scan("a", 0)],
+            [],
+            schema=schema,
+            stack="IRZ",
+            params=_params(epochs=2),
+        )
+        for _ in range(2)
+    ]
+    assert [h.train_loss for h in runs[0].history] == [h.train_loss for h in runs[1].history]
+    a, b = (r.model.state_dict() for r in runs)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_warm_start_continues_and_checks_compatibility(schema: ClassSchema, tmp_path) -> None:
+    first = train_member(
+        "unet_tiny",
+        [toy_scan("a", 0)],
+        [],
+        schema=schema,
+        stack="IRZ",
+        params=_params(epochs=3),
+        out=tmp_path / "unet_tiny.pt",
+    )
+    second = train_member(
+        "unet_tiny",
+        [toy_scan("a", 0)],
+        [],
+        schema=schema,
+        stack="IRZ",
+        params=_params(epochs=1),
+        init_from=tmp_path / "unet_tiny.pt",
+    )
+    assert second.history[0].train_loss < first.history[0].train_loss
+    assert second.meta.inputs == first.meta.inputs  # normalisation kept from the checkpoint
+    assert second.meta.encoder_init.startswith("warm start")
+    with pytest.raises(ConfigError, match="cannot warm start"):
+        train_member(
+            "unet_tiny",
+            [toy_scan("a", 0)],
+            [],
+            schema=schema,
+            stack="IRZ_N3",
+            params=_params(epochs=1),
+            init_from=tmp_path / "unet_tiny.pt",
+        )
+
+
+def test_augmentation_moves_labels_with_pixels() -> None:
+    rng = np.random.default_rng(3)
+    h, w = 4, 10
+    column = torch.arange(w, dtype=torch.float32).expand(h, w)
+    image = torch.stack([100 * c + column for c in range(6)])  # channel c, column j: 100c + j
+    groups = [[0, 1, 2], [3, 4, 5]]
+    for _ in range(6):
+        x, y, wt = augment(
+            image,
+            column.long(),
+            column.clone(),
+            rng=rng,
+            groups=groups,
+            shift=True,
+            flip=True,
+            channel_shuffle=True,
+        )
+        assert torch.equal(wt, y.float())  # weights move with labels
+        for j in range(w):
+            for g in groups:  # each group's channels, shuffled only among themselves
+                got = sorted(x[g, 0, j].tolist())
+                assert got == [100.0 * c + float(y[0, j]) for c in g]

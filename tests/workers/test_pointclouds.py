@@ -1,0 +1,62 @@
+"""Refine, export and evaluate jobs on the stored scans."""
+
+from __future__ import annotations
+
+import sqlalchemy as sa
+
+from server.db import Job, JobStatus, JobType, LabelSource, LabelVersion, ModelVersion
+from server.schemas.jobs import EvaluatePayload, ExportPayload, RefinePayload
+
+from .conftest import Env
+from .test_training import train
+
+
+def test_refine_adds_one_refined_label_version(env: Env) -> None:
+    scan = env.scans()[1]
+    payload = RefinePayload(scan_id=scan.id, method="knn")
+    job_id = env.submit(JobType.refine, payload, scan_id=scan.id)
+    env.drain()
+    job = env.job(job_id)
+    assert job.status is JobStatus.succeeded, job.error
+    assert job.result["from_version"] == 2 and job.result["label_version"] == 3
+    with env.ctx.db.session_factory() as session:
+        session.execute(sa.update(Job).where(Job.id == job_id).values(status=JobStatus.queued))
+        session.commit()
+    env.ctx.enqueue(job_id)  # run again: the version it made is found, not made twice
+    env.drain()
+    assert env.job(job_id).result["reused"]
+    with env.ctx.db.session_factory() as session:
+        rows = list(
+            session.scalars(
+                sa.select(LabelVersion).where(
+                    LabelVersion.scan_id == scan.id, LabelVersion.source == LabelSource.refined
+                )
+            )
+        )
+    assert [r.version for r in rows] == [3]
+
+
+def test_export_stores_the_labelled_cloud_and_masks(env: Env) -> None:
+    scan = env.scans()[0]
+    job_id = env.submit(JobType.export, ExportPayload(scan_ids=[scan.id], format="ply"))
+    env.drain()
+    job = env.job(job_id)
+    assert job.status is JobStatus.succeeded, job.error
+    names = {f["name"] for f in job.result["files"]}
+    assert {"scan0.ply", "scan0_refined.png", "scan0_diff.png", "scan0_stage3.json"} <= names
+    assert all(env.ctx.storage.exists(f["sha256"]) for f in job.result["files"])
+
+
+def test_evaluate_scores_the_active_version(env: Env) -> None:
+    train(env, epochs=1, refresh=False)
+    env.drain()
+    job_id = env.submit(JobType.evaluate, EvaluatePayload(project_id=env.project_id))
+    env.drain()
+    job = env.job(job_id)
+    assert job.status is JobStatus.succeeded, job.error
+    assert 0 <= job.result["miou_no_void"] <= 1 and len(job.result["scans"]) == 3
+    with env.ctx.db.session_factory() as session:
+        (version,) = session.scalars(
+            sa.select(ModelVersion).where(ModelVersion.project_id == env.project_id)
+        )
+        assert version.metrics["evaluation"]["job_id"] == job_id

@@ -1,0 +1,114 @@
+"""The retrain loop through the queue: members as child jobs, one version, promotion, refresh."""
+
+from __future__ import annotations
+
+import sqlalchemy as sa
+
+from server.db import (
+    Job,
+    JobStatus,
+    JobType,
+    ModelStatus,
+    ModelVersion,
+    Prediction,
+    ReviewItem,
+    ReviewStatus,
+)
+from server.schemas.jobs import TrainPayload
+from workers.training import child_ids
+
+from .conftest import TINY, Env
+
+
+def train(env: Env, epochs: int = 2, **options: object) -> int:
+    payload = TrainPayload(
+        project_id=env.project_id, epochs=epochs, options={**TINY, "patience": 5, **options}
+    )
+    return env.submit(JobType.train, payload)
+
+
+def versions(env: Env) -> list[ModelVersion]:
+    with env.ctx.db.session_factory() as session:
+        q = sa.select(ModelVersion).where(ModelVersion.project_id == env.project_id)
+        return list(session.scalars(q.order_by(ModelVersion.version)))
+
+
+def test_train_registers_promotes_and_refreshes_predictions(env: Env) -> None:
+    job_id = train(env)
+    env.drain()
+    job = env.job(job_id)
+    assert job.status is JobStatus.succeeded, (job.message, job.error)
+    assert job.progress == 1.0 and "plan:" in job.log and job.attempts == 1
+    members = [env.job(i) for i in child_ids(job)]
+    assert len(members) == 2
+    for m in members:
+        assert m.status is JobStatus.succeeded and m.type is JobType.train
+        assert "epoch 1" in m.log and m.result["weights_sha256"]
+        assert env.ctx.storage.exists(m.result["weights_sha256"])
+    assert members[0].result["seed"] != members[1].result["seed"]
+    (version,) = versions(env)
+    assert version.status is ModelStatus.active and version.job_id == job_id
+    assert job.result["promoted"] and job.result["model_version_id"] == version.id
+    assert "no version was active" in job.result["decision"]
+    assert [m["weights_sha256"] for m in version.members] == [
+        m.result["weights_sha256"] for m in members
+    ]
+    assert version.metrics["val_scans"] == 1 and version.metrics["val_miou"] is not None
+
+    # the refresh: one predict job over the scans that are not fully labelled (2 of 3)
+    predict = env.job(job.result["predict_job_id"])
+    assert predict.type is JobType.predict and predict.status is JobStatus.succeeded
+    scans = {s.name: s.id for s in env.scans()}
+    assert sorted(predict.payload["scan_ids"]) == sorted([scans["scan1"], scans["scan2"]])
+    with env.ctx.db.session_factory() as session:
+        preds = list(
+            session.scalars(sa.select(Prediction).where(Prediction.model_version_id == version.id))
+        )
+        items = list(
+            session.scalars(sa.select(ReviewItem).where(ReviewItem.project_id == env.project_id))
+        )
+    assert {p.scan_id for p in preds} == {scans["scan1"], scans["scan2"]}
+    assert predict.result["review_items"] == len(items)
+    assert all(i.status is ReviewStatus.open and i.model_version_id == version.id for i in items)
+
+
+def test_running_a_training_twice_creates_one_version(env: Env) -> None:
+    job_id = train(env, epochs=1, refresh=False)
+    env.drain()
+    assert env.job(job_id).status is JobStatus.succeeded
+    # a duplicate delivery of a finished job is a no-op ...
+    env.ctx.enqueue(job_id)
+    env.drain()
+    # ... and a job run again from queued (the reaper after a lost join) reuses plan and members
+    with env.ctx.db.session_factory() as session:
+        session.execute(sa.update(Job).where(Job.id == job_id).values(status=JobStatus.queued))
+        session.commit()
+    env.ctx.enqueue(job_id)
+    env.drain()
+    job = env.job(job_id)
+    assert job.status is JobStatus.succeeded and job.attempts == 2
+    assert len(versions(env)) == 1
+    with env.ctx.db.session_factory() as session:
+        n = session.scalar(
+            sa.select(sa.func.count())
+            .select_from(Job)
+            .where(Job.project_id == env.project_id, Job.type == JobType.train)
+        )
+    assert n == 3  # the parent and its two members, not four
+
+
+def test_a_version_that_may_not_be_promoted_stays_a_candidate(env: Env) -> None:
+    first = train(env, epochs=1, refresh=False)
+    env.drain()
+    second = train(env, epochs=1, promote="never")
+    env.drain()
+    v1, v2 = versions(env)
+    assert v1.status is ModelStatus.active and v2.status is ModelStatus.candidate
+    job = env.job(second)
+    assert job.status is JobStatus.succeeded and not job.result["promoted"]
+    assert job.result["predict_job_id"] is None and "candidate" in job.result["decision"]
+    # the second training warm-started every member from the active version
+    plan = job.result["plan"]
+    assert plan["base_model_version_id"] == v1.id
+    assert [m["init_sha256"] for m in plan["members"]] == [m["weights_sha256"] for m in v1.members]
+    assert env.job(first).result["plan"]["base_model_version_id"] is None

@@ -1,0 +1,292 @@
+"""One job being run by this worker: claim, heartbeat, progress and log, cancel, final status.
+
+``JobRun`` keeps the job row current. A daemon thread heartbeats the row every
+``heartbeat_s`` (``UPDATE … WHERE status = 'running' AND worker = <me>``) and reads the cancel
+flag (the job's own, and its parent's for an ensemble member); if no row matches, another worker
+has taken the job over (the reaper re-queued it) or it was deleted, and this run stops without
+writing anything more. Cancelling is cooperative: ``progress`` and ``check`` raise
+``JobCancelled``, and while a run is current in a thread every torch module call checks too
+(``enable_torch_cancel``), so a training epoch is interrupted within one forward pass.
+
+Outcomes: the body returns a result (succeeded); raises ``JobFailed`` or a ``SphereLabelError``
+(failed with that message); ``JobCancelled`` (cancelled); another exception (failed with the
+traceback); a ``KeyboardInterrupt`` — Huey's SIGTERM in a process worker — puts the row back to
+queued and on the queue for another worker.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import sqlalchemy as sa
+
+from server.db import Job, JobStatus, utcnow
+from server.db.session import begin_write, rows_affected
+from server.services import jobs as jobs_service
+from spherelabel.errors import SphereLabelError
+
+from .context import WorkerContext
+
+log = logging.getLogger("spherelabel.worker")
+REQUEUE_DELAY_S = 3.0
+
+
+class JobCancelled(Exception):
+    """A cancel was requested (of the job or of its parent)."""
+
+
+class JobLost(Exception):
+    """The row is no longer this worker's: re-queued to another worker, finished, or deleted."""
+
+
+class JobFailed(Exception):
+    """A clean failure: the message says why (bad input, deleted scan, no labels)."""
+
+
+@dataclass
+class Outcome:
+    """How a job body ended: its result, or ``detached`` when children carry it on."""
+
+    result: dict[str, Any]
+    message: str = "done"
+    detached: bool = False
+
+
+Body = Callable[["JobRun", Job], Outcome]
+
+_current = threading.local()
+
+
+class JobRun:
+    """The run of job ``job_id`` in this thread (see the module docstring)."""
+
+    def __init__(
+        self,
+        ctx: WorkerContext,
+        job_id: int,
+        *,
+        parent_id: int | None = None,
+        siblings: Sequence[int] = (),
+    ) -> None:
+        self.ctx = ctx
+        self.job_id = job_id
+        self.parent_id = parent_id
+        self.siblings = list(siblings)
+        self.worker = ctx.name
+        self.cancelled = threading.Event()
+        self.lost = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_report = 0.0
+
+    # -- ownership ----------------------------------------------------------------------------
+    def claim(self) -> bool:
+        """queued -> running for this worker; False if the job is not queued (taken, done)."""
+        with self.ctx.db.session_factory() as session:
+            return jobs_service.start_job(session, job_id=self.job_id, worker=self.worker)
+
+    def adopt(self) -> bool:
+        """Take over a running row (the join step of a training): False if it is not running."""
+        with self.ctx.db.session_factory() as session:
+            begin_write(session)
+            res = session.execute(
+                sa.update(Job)
+                .where(Job.id == self.job_id, Job.status == JobStatus.running)
+                .values(worker=self.worker, heartbeat_at=utcnow())
+            )
+            session.commit()
+            return rows_affected(res) == 1
+
+    def __enter__(self) -> JobRun:
+        self._thread = threading.Thread(
+            target=self._heartbeat_loop, name=f"heartbeat-{self.job_id}", daemon=True
+        )
+        self._thread.start()
+        _current.run = self
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        _current.run = None
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+
+    # -- heartbeat ----------------------------------------------------------------------------
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.wait(self.ctx.config.heartbeat_s):
+            try:
+                self.beat()
+            except Exception:  # a database hiccup must not kill the run; the next beat retries
+                log.exception("heartbeat of job %s failed", self.job_id)
+
+    def beat(self) -> None:
+        """Refresh the heartbeat; note a cancel request or the loss of the row."""
+        now = utcnow()
+        with self.ctx.db.session_factory() as session:
+            begin_write(session)
+            res = session.execute(
+                sa.update(Job)
+                .where(
+                    Job.id == self.job_id,
+                    Job.status == JobStatus.running,
+                    Job.worker == self.worker,
+                )
+                .values(heartbeat_at=now)
+            )
+            if rows_affected(res) == 0:
+                self.lost.set()
+            if self.parent_id is not None:
+                mean = session.scalar(
+                    sa.select(sa.func.avg(Job.progress)).where(Job.id.in_(self.siblings))
+                )
+                session.execute(
+                    sa.update(Job)
+                    .where(Job.id == self.parent_id, Job.status == JobStatus.running)
+                    .values(heartbeat_at=now, progress=0.95 * float(mean or 0.0))
+                )
+            ids = [self.job_id] + ([self.parent_id] if self.parent_id is not None else [])
+            flags = session.scalars(sa.select(Job.cancel_requested).where(Job.id.in_(ids)))
+            if any(flags):
+                self.cancelled.set()
+            session.commit()
+
+    def check(self) -> None:
+        """Raise JobLost / JobCancelled if the run must stop."""
+        if self.lost.is_set():
+            raise JobLost(f"job {self.job_id} is no longer run by {self.worker}")
+        if self.cancelled.is_set():
+            raise JobCancelled(f"job {self.job_id} was cancelled")
+
+    # -- reporting ----------------------------------------------------------------------------
+    def progress(self, fraction: float, message: str) -> None:
+        """A ProgressFn: throttled writes of progress (also a heartbeat); raises on cancel."""
+        self.check()
+        now = time.monotonic()
+        if now - self._last_report >= self.ctx.config.progress_every_s or fraction >= 1.0:
+            self._last_report = now
+            with self.ctx.db.session_factory() as session:
+                if jobs_service.report_progress(
+                    session, job_id=self.job_id, fraction=fraction, message=message
+                ):
+                    self.cancelled.set()
+            self.check()
+
+    def log(self, text: str) -> None:
+        """Append a time-stamped line to the job's log."""
+        with self.ctx.db.session_factory() as session:
+            jobs_service.append_log(
+                session, job_id=self.job_id, text=f"{time.strftime('%H:%M:%S')} {text}"
+            )
+
+    def finish(
+        self,
+        status: JobStatus,
+        *,
+        message: str = "",
+        result: dict[str, Any] | None = None,
+        error: str | None = None,
+    ) -> None:
+        with self.ctx.db.session_factory() as session:
+            jobs_service.finish_job(
+                session,
+                job_id=self.job_id,
+                status=status,
+                message=message,
+                result=result,
+                error=error,
+            )
+
+    def requeue(self, why: str) -> bool:
+        """running -> queued (if still ours) and back on the queue; False if it was not ours.
+
+        The task waits a few seconds in the schedule: this worker is shutting down and must not
+        take the job again before it exits.
+        """
+        with self.ctx.db.session_factory() as session:
+            begin_write(session)
+            res = session.execute(
+                sa.update(Job)
+                .where(
+                    Job.id == self.job_id,
+                    Job.status == JobStatus.running,
+                    Job.worker == self.worker,
+                )
+                .values(status=JobStatus.queued, worker=None, message=why[:500])
+            )
+            session.commit()
+        if rows_affected(res) == 0:
+            return False
+        self.log(why)
+        self.ctx.enqueue(self.job_id, delay_s=REQUEUE_DELAY_S)
+        return True
+
+
+def current_run() -> JobRun | None:
+    """The run of this thread, if a job body is executing in it."""
+    run: JobRun | None = getattr(_current, "run", None)
+    return run
+
+
+def execute(run: JobRun, body: Body) -> None:
+    """Run ``body`` inside the claimed ``run`` and record how it ended (module docstring)."""
+    with run.ctx.db.session_factory() as session:
+        job = jobs_service.get_job(session, job_id=run.job_id)
+    try:
+        with run:
+            run.beat()  # a cancel of the parent, requested before this run started
+            run.check()
+            outcome = body(run, job)
+            run.check()
+    except JobLost as exc:
+        log.warning("%s", exc)
+    except JobCancelled:
+        run.log("cancelled on request")
+        run.finish(JobStatus.cancelled, message="cancelled")
+    except (JobFailed, SphereLabelError) as exc:
+        run.log(f"failed: {exc}")
+        run.finish(JobStatus.failed, message=str(exc)[:500], error=str(exc))
+    except KeyboardInterrupt:
+        run.requeue("interrupted by a worker shutdown; queued again")
+        raise
+    except Exception as exc:
+        log.exception("job %s failed", run.job_id)
+        run.finish(
+            JobStatus.failed,
+            message=f"{type(exc).__name__}: {exc}"[:500],
+            error=traceback.format_exc(),
+        )
+    else:
+        if not outcome.detached:
+            run.finish(JobStatus.succeeded, message=outcome.message, result=outcome.result)
+
+
+_hook_installed = False
+_hook_lock = threading.Lock()
+
+
+def enable_torch_cancel() -> None:
+    """Make every torch module call check the current run of its thread (once per process).
+
+    Training reports progress once per epoch, which can take minutes on a CPU; a forward pass is
+    short. Bodies that use torch call this after importing it; outside a run the hook does
+    nothing.
+    """
+    global _hook_installed
+    with _hook_lock:
+        if not _hook_installed:
+            from torch.nn.modules.module import register_module_forward_pre_hook
+
+            register_module_forward_pre_hook(_forward_check)
+            _hook_installed = True
+
+
+def _forward_check(module: object, args: object) -> None:
+    run = current_run()
+    if run is not None:
+        run.check()

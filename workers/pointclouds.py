@@ -1,0 +1,207 @@
+"""Refine and export jobs: Stage 3 on a scan's points (``spherelabel.refine.stage3``).
+
+Both read the scan's points back from its stored source file and project them on the project's
+grid, then back-project a label mask, run the kNN vote (and the Random Forest) and re-project.
+
+refine: the refined mask becomes a new label version of source ``refined``, based on the head
+version seen when the job started (if someone saved meanwhile the job fails: run it again).
+Running the same job twice does not add a second version (the version's message names the job).
+
+export: per scan the labelled cloud (PLY/LAS/LAZ), the refined and diff masks and the Stage 3
+report are stored as blobs, listed in the job result (``files``: scan id, name, sha256, bytes).
+A scan deleted before its turn fails the job; a scan without labels is skipped and listed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import sqlalchemy as sa
+from pydantic import ValidationError
+
+from server.db import Job, LabelSource, LabelVersion, Scan
+from server.errors import ApiError
+from server.schemas.jobs import ExportPayload, RefinePayload
+from server.services import labels as labels_service
+from server.services import projects as projects_service
+from server.storage import Storage
+from spherelabel.errors import ScanReadError
+from spherelabel.progress import ProgressFn, scaled
+
+from .context import WorkerContext
+from .jobrun import JobFailed, JobRun, Outcome, execute
+
+
+def read_points(storage: Storage, scan: Scan, grid: dict[str, Any]) -> tuple[Any, Any]:
+    """(spherelabel Scan, Projection) of a scan row's source file on the project's grid."""
+    from spherelabel.io import read_scans
+    from spherelabel.projection import GridParams, project
+
+    with storage.temp_dir() as tmp:
+        named = Path(tmp) / scan.source_name
+        os.symlink(storage.path(scan.source_sha256), named)  # the readers look at the suffix
+        scans = read_scans(named, fmt=scan.source_format)
+    if scan.source_index >= len(scans):
+        raise ScanReadError(
+            f"the source file holds {len(scans)} scans, not {scan.source_index + 1}"
+        )
+    points = scans[scan.source_index]
+    return points, project(points.scanner_xyz(), GridParams.model_validate(grid))
+
+
+def _stage3(
+    points: Any,
+    projection: Any,
+    mask: np.ndarray,
+    refine: dict[str, Any],
+    void: int | None,
+    progress: ProgressFn,
+) -> Any:
+    from spherelabel.refine import RefineParams, stage3
+
+    try:
+        params = RefineParams.model_validate({"void_id": void, **refine})
+    except ValidationError as exc:
+        raise JobFailed(f"refine options: {exc.errors()[0]['msg']}") from None
+    return stage3(
+        mask,
+        projection,
+        points.scanner_xyz(),
+        intensity=points.intensity,
+        refine_params=params,
+        progress=progress,
+    )
+
+
+def run_refine(ctx: WorkerContext, job: Job) -> None:
+    run = JobRun(ctx, job.id)
+    if run.claim():
+        execute(run, refine_body)
+
+
+def refine_body(run: JobRun, job: Job) -> Outcome:
+    ctx, storage = run.ctx, run.ctx.storage
+    payload = RefinePayload.model_validate(job.payload)
+    marker = f"refine job {job.id}:"  # the colon: job 12 is not a prefix of job 123
+    with ctx.db.session_factory() as session:
+        scan = session.get(Scan, payload.scan_id)
+        if scan is None:
+            raise JobFailed(f"scan {payload.scan_id} was deleted")
+        done = session.scalar(
+            sa.select(LabelVersion).where(
+                LabelVersion.scan_id == scan.id,
+                LabelVersion.source == LabelSource.refined,
+                LabelVersion.message.startswith(marker),
+            )
+        )
+        if done is not None:
+            return Outcome(result={"label_version": done.version, "reused": True})
+        head = scan.head_version
+        source = payload.label_version or head
+        if source == 0:
+            raise JobFailed(f"scan {scan.id} has no labels to refine")
+        try:
+            mask = labels_service.load_mask(
+                storage, labels_service.get_version(session, scan_id=scan.id, version=source)
+            )
+        except ApiError as exc:
+            raise JobFailed(exc.detail) from None
+        schema = projects_service.class_schema(scan.project)
+        grid = dict(scan.project.grid)
+    run.progress(0.05, "reading the points")
+    points, projection = read_points(storage, scan, grid)
+    options = {"rf": payload.method == "rf", **payload.options}
+    result = _stage3(points, projection, mask, options, schema.void, scaled(run.progress, 0.1, 0.9))
+    run.check()
+    with ctx.db.session_factory() as session:
+        current = session.get(Scan, payload.scan_id)
+        if current is None:
+            raise JobFailed(f"scan {payload.scan_id} was deleted while it was refined")
+        try:
+            row = labels_service.save_version(
+                session,
+                storage,
+                scan=current,
+                base_version=head,
+                mask=result.refined_mask,
+                verified=None,
+                author_id=None,
+                source=LabelSource.refined,
+                message=f"{marker} {payload.method} on version {source}",
+            )
+        except ApiError as exc:
+            raise JobFailed(f"{exc.detail}") from None
+    changed = result.refinement.changed()
+    return Outcome(
+        message=f"label version {row.version}: {int(result.diff.sum())} pixel(s) changed",
+        result={
+            "label_version": row.version,
+            "from_version": source,
+            "changed_pixels": int(result.diff.sum()),
+            "changed_points": changed,
+        },
+    )
+
+
+def run_export(ctx: WorkerContext, job: Job) -> None:
+    run = JobRun(ctx, job.id)
+    if run.claim():
+        execute(run, export_body)
+
+
+def export_body(run: JobRun, job: Job) -> Outcome:
+    from spherelabel.export import stage3_report, write_cloud, write_masks
+
+    ctx, storage = run.ctx, run.ctx.storage
+    payload = ExportPayload.model_validate(job.payload)
+    files: list[dict[str, Any]] = []
+    skipped: list[dict[str, Any]] = []
+    n = len(payload.scan_ids)
+    for i, scan_id in enumerate(payload.scan_ids):
+        part = scaled(run.progress, i / n, (i + 1) / n)
+        with ctx.db.session_factory() as session:
+            scan = session.get(Scan, scan_id)
+            if scan is None:
+                raise JobFailed(f"scan {scan_id} was deleted")
+            version = payload.label_version or scan.head_version
+            if version == 0:
+                skipped.append({"scan_id": scan_id, "why": "no labels"})
+                continue
+            try:
+                row = labels_service.get_version(session, scan_id=scan_id, version=version)
+            except ApiError as exc:
+                raise JobFailed(exc.detail) from None
+            mask = labels_service.load_mask(storage, row)
+            schema = projects_service.class_schema(scan.project)
+            grid, name = dict(scan.project.grid), scan.name
+        part(0.05, f"reading {name}")
+        points, projection = read_points(storage, scan, grid)
+        result = _stage3(points, projection, mask, {}, schema.void, scaled(part, 0.1, 0.85))
+        safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name) or f"scan{scan_id}"
+        with storage.temp_dir() as tmp:
+            out = Path(tmp)
+            paths = [
+                write_cloud(
+                    points, result.labels, out / f"{safe}.{payload.format}", schema, payload.format
+                )
+            ]
+            paths += write_masks(out, safe, result, schema)
+            report = out / f"{safe}_stage3.json"
+            report.write_text(json.dumps(stage3_report(result, schema, {"label_version": version})))
+            paths.append(report)
+            for p in paths:
+                blob = storage.put_file(p)
+                files.append(
+                    {"scan_id": scan_id, "name": p.name, "sha256": blob.sha256, "bytes": blob.size}
+                )
+        part(1.0, f"exported {name}")
+    if not files:
+        raise JobFailed("no scan of the export has labels")
+    return Outcome(
+        message=f"{len(files)} file(s) for {n - len(skipped)} scan(s)",
+        result={"files": files, "skipped": skipped, "format": payload.format},
+    )

@@ -1,0 +1,123 @@
+"""Scans as the models package wants them, read from the database and the blob storage.
+
+A scan's feature cube, manifest and winner map are the artefacts its ingest stored; its labels
+are a label version's mask. "Human" label versions are every source but ``refined`` (3D
+refinement is machine-made): seeds, painting, accepted pseudo-labels, imported ground truth.
+Training uses the newest human version of each scan; all its labelled pixels are a person's
+(verified) labels and get full weight. Optionally the pixels nobody labelled are filled with a
+model version's pseudo-labels, which the loss weighs down by their confidence.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+import sqlalchemy as sa
+from sqlalchemy.orm import Session
+
+from models.dataset import ScanSample
+from server.db import LabelSource, LabelVersion, Prediction, Scan, ScanStatus
+from server.services import artefacts as artefacts_service
+from server.services import labels as labels_service
+from server.services import predictions as predictions_service
+from server.storage import Storage
+from spherelabel.scan import UNLABELLED
+
+from .jobrun import JobFailed
+
+
+def load_sample(session: Session, storage: Storage, scan: Scan) -> ScanSample:
+    """The scan's cube (memory-mapped), channel names, grid and Void map; no labels yet."""
+    if scan.status is not ScanStatus.ready:
+        raise JobFailed(f"scan {scan.id} ({scan.name}) is {scan.status.value}, not ready")
+    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    missing = [n for n in ("cube.npy", "manifest.json", "winner.npy") if n not in arts]
+    if missing:
+        raise JobFailed(f"scan {scan.id} lacks its {', '.join(missing)}: ingest it again")
+    manifest: dict[str, Any] = json.loads(storage.read_bytes(arts["manifest.json"].sha256))
+    cube = storage.load_array(arts["cube.npy"].sha256)
+    winner = storage.load_array(arts["winner.npy"].sha256)
+    return ScanSample(
+        name=scan.name,
+        cube=cube,
+        channels=list(manifest["channels"]),
+        void=np.asarray(winner) < 0,
+        grid=dict(manifest.get("grid", {})),
+        manifest=manifest,
+    )
+
+
+def human_version(session: Session, scan_id: int) -> LabelVersion | None:
+    """The scan's newest label version made by a person (any source but ``refined``)."""
+    return session.scalar(
+        sa.select(LabelVersion)
+        .where(LabelVersion.scan_id == scan_id, LabelVersion.source != LabelSource.refined)
+        .order_by(LabelVersion.version.desc())
+        .limit(1)
+    )
+
+
+def valid_pixels(scan: Scan) -> int:
+    """Pixels with a point, as the ingest counted them (at least 1)."""
+    return max(int(scan.stats.get("ingest", {}).get("valid_pixels", 0)), 1)
+
+
+def human_coverage(scan: Scan, version: LabelVersion | None) -> float:
+    """Share of the scan's pixels with a point that ``version`` labels (0 without a version)."""
+    return 0.0 if version is None else min(version.labelled_pixels / valid_pixels(scan), 1.0)
+
+
+def labelled_sample(
+    session: Session,
+    storage: Storage,
+    scan: Scan,
+    *,
+    label_version: int,
+    pseudo_model_id: int | None = None,
+) -> ScanSample:
+    """``load_sample`` with the mask of ``label_version`` as labels (255 = not labelled).
+
+    With ``pseudo_model_id``, unlabelled pixels take that model version's pseudo-label and its
+    confidence (``verified`` marks the human pixels), if it has a prediction for the scan.
+    """
+    sample = load_sample(session, storage, scan)
+    row = labels_service.get_version(session, scan_id=scan.id, version=label_version)
+    mask = labels_service.load_mask(storage, row)
+    if mask.shape != sample.shape:
+        raise JobFailed(f"scan {scan.id}: label version {label_version} does not fit the grid")
+    sample.labels = mask
+    if pseudo_model_id is None:
+        return sample
+    pred = session.scalar(
+        sa.select(Prediction).where(
+            Prediction.scan_id == scan.id, Prediction.model_version_id == pseudo_model_id
+        )
+    )
+    if pred is None:
+        return sample
+    pseudo = predictions_service.prediction_map(
+        session, storage, prediction=pred, name="pseudo_label"
+    )
+    confidence = predictions_service.prediction_map(
+        session, storage, prediction=pred, name="confidence"
+    )
+    human = mask != UNLABELLED
+    sample.labels = np.where(human, mask, np.asarray(pseudo)).astype(np.uint8)
+    sample.verified = human
+    sample.confidence = np.where(human, 1.0, np.asarray(confidence)).astype(np.float32)
+    return sample
+
+
+def project_scans(
+    session: Session, project_id: int, scan_ids: list[int] | None = None
+) -> tuple[list[Scan], list[int]]:
+    """(ready scans of the project, requested ids that no longer exist or are not ready)."""
+    q = sa.select(Scan).where(Scan.project_id == project_id).order_by(Scan.id)
+    if scan_ids:
+        q = q.where(Scan.id.in_(scan_ids))
+    scans = list(session.scalars(q))
+    ready = [s for s in scans if s.status is ScanStatus.ready]
+    missing = sorted(set(scan_ids or []) - {s.id for s in ready})
+    return ready, missing

@@ -1,0 +1,243 @@
+"""The join of a training: score, register the model version once, promote it or not, refresh.
+
+1. The new ensemble and the active one are scored on the plan's validation scans (human labels
+   only) with ``workers.ensemble.score``.
+2. The version is registered under the parent job's id (the idempotency key): a second join of the
+   same job finds it and goes on from the stored decision instead of creating another.
+3. Promotion (``options.promote``): ``if_not_worse`` makes it active when its validation mIoU
+   (without Void) is at least the active version's minus ``tolerance``, or when there is no active
+   version; else it stays a candidate. Without validation scans there is nothing to compare, so it
+   is promoted only if no version is active.
+4. After a promotion (``options.refresh``) one predict job refreshes the predictions and review
+   queue of every ready scan that is not fully labelled by people (human labels on less than
+   ``FULLY_LABELLED`` of its pixels with a point).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import sqlalchemy as sa
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from server.db import Job, JobType, ModelStatus, ModelVersion, Project, Scan
+from server.errors import Conflict
+from server.schemas.jobs import PredictPayload
+from server.services import jobs as jobs_service
+from server.services import models as models_service
+from server.services import projects as projects_service
+
+from .ensemble import active_version, load_members, score
+from .jobrun import JobFailed, JobRun, Outcome, enable_torch_cancel
+from .samples import human_coverage, human_version, labelled_sample, project_scans
+from .training import TrainOptions, child_ids, lock_job
+
+FULLY_LABELLED = 0.999
+
+
+def join(run: JobRun, job: Job) -> Outcome:
+    """The body of a train job whose members all succeeded (see the module docstring)."""
+    enable_torch_cancel()
+    ctx, storage = run.ctx, run.ctx.storage
+    run.progress(0.95, "scoring the new version")
+    with ctx.db.session_factory() as session:
+        parent = session.get(Job, job.id)
+        assert parent is not None
+        session.refresh(parent)
+        plan = parent.result["plan"]
+        opts = TrainOptions.model_validate(plan["options"])
+        project = session.get(Project, job.project_id)
+        if project is None:
+            raise JobFailed("the project was deleted")
+        members = [session.get(Job, i) for i in child_ids(parent)]
+        if any(m is None or "weights_sha256" not in m.result for m in members):
+            raise JobFailed("a member's result is missing")
+        member_rows = [m.result for m in members if m is not None]
+        existing = session.scalar(sa.select(ModelVersion).where(ModelVersion.job_id == job.id))
+        val = []
+        for entry in plan["val"]:
+            scan = session.get(Scan, entry["scan_id"])
+            if scan is not None:
+                val.append(
+                    labelled_sample(session, storage, scan, label_version=entry["label_version"])
+                )
+        active = active_version(session, project.id)
+    if existing is None:
+        metrics = _evaluate(run, member_rows, val, active, opts)
+        with ctx.db.session_factory() as session:
+            version, created = register_once(
+                session,
+                parent_id=job.id,
+                project_id=project.id,
+                members=member_rows,
+                metrics=metrics,
+                recipe={k: plan[k] for k in ("stack", "params", "options", "train", "val")},
+            )
+        run.log(f"registered model version {version.version}: {metrics['decision']}")
+    else:
+        version = existing
+    promote = bool(version.metrics.get("promote"))
+    if promote and version.status is ModelStatus.candidate:
+        with ctx.db.session_factory() as session:
+            _promote(session, version.id)
+        run.log(f"model version {version.version} is now active")
+    predict_id = None
+    if promote and opts.refresh:
+        predict_id = refresh_predictions(run, job.id, version.id, project.id)
+    with ctx.db.session_factory() as session:
+        parent = session.get(Job, job.id)
+        assert parent is not None
+        final = session.get(ModelVersion, version.id)
+        assert final is not None
+        result: dict[str, Any] = {
+            **parent.result,
+            "model_version_id": final.id,
+            "version": final.version,
+            "status": final.status.value,
+            "promoted": final.status is ModelStatus.active,
+            "decision": final.metrics.get("decision"),
+            "val_miou": final.metrics.get("val_miou"),
+            "active_val_miou": final.metrics.get("active_val_miou"),
+            "predict_job_id": predict_id,
+        }
+    return Outcome(result=result, message=f"model version {final.version}: {result['decision']}")
+
+
+def _evaluate(
+    run: JobRun,
+    members: list[dict[str, Any]],
+    val: list[Any],
+    active: ModelVersion | None,
+    opts: TrainOptions,
+) -> dict[str, Any]:
+    """Scores of the new (and active) ensemble and the promotion decision, as version metrics."""
+    from models.checkpoint import load_checkpoint
+    from models.infer import resolve_device
+
+    ctx, storage = run.ctx, run.ctx.storage
+    device = resolve_device(ctx.device)
+    new = [load_checkpoint(storage.path(m["weights_sha256"]), device=device) for m in members]
+    new_scores = score(new, val, ctx.device) if val else None
+    active_scores = None
+    if active is not None and val:
+        old = load_members(storage, active, ctx.device)
+        if old[0].meta.class_schema.names == new[0].meta.class_schema.names:
+            active_scores = score(old, val, ctx.device)
+    new_miou = None if new_scores is None else new_scores.get("miou_no_void")
+    old_miou = None if active_scores is None else active_scores.get("miou_no_void")
+    promote, decision = _decide(opts, active, new_miou, old_miou)
+    return {
+        "val": new_scores,
+        "val_miou": new_miou,
+        "active_version": None if active is None else active.version,
+        "active_val_miou": old_miou,
+        "val_scans": len(val),
+        "members": {m["name"]: m.get("val_miou_no_void") for m in members},
+        "promote": promote,
+        "decision": decision,
+    }
+
+
+def _decide(
+    opts: TrainOptions, active: ModelVersion | None, new: float | None, old: float | None
+) -> tuple[bool, str]:
+    if opts.promote == "always":
+        return True, "promoted (promote=always)"
+    if opts.promote == "never":
+        return False, "kept as candidate (promote=never)"
+    if active is None:
+        return True, "promoted: no version was active"
+    if new is None or old is None:
+        return False, "kept as candidate: no validation score to compare with the active version"
+    if new >= old - opts.tolerance:
+        return True, f"promoted: val mIoU {new:.4f} vs {old:.4f} of version {active.version}"
+    return False, f"kept as candidate: val mIoU {new:.4f} < {old:.4f} of version {active.version}"
+
+
+def register_once(
+    session: Session,
+    *,
+    parent_id: int,
+    project_id: int,
+    members: list[dict[str, Any]],
+    metrics: dict[str, Any],
+    recipe: dict[str, Any],
+) -> tuple[ModelVersion, bool]:
+    """The candidate version of train job ``parent_id``: (row, created). Holding the job's row
+    lock, an existing version of the job is returned instead of numbering a second one."""
+    for _ in range(5):
+        lock_job(session, parent_id)
+        existing = session.scalar(sa.select(ModelVersion).where(ModelVersion.job_id == parent_id))
+        if existing is not None:
+            session.commit()
+            return existing, False
+        newest = session.scalar(
+            sa.select(sa.func.max(ModelVersion.version)).where(
+                ModelVersion.project_id == project_id
+            )
+        )
+        row = ModelVersion(
+            project_id=project_id,
+            version=(newest or 0) + 1,
+            name=f"train job {parent_id}",
+            status=ModelStatus.candidate,
+            members=members,
+            metrics=metrics,
+            recipe=recipe,
+            job_id=parent_id,
+        )
+        session.add(row)
+        try:
+            session.commit()
+            return row, True
+        except IntegrityError:  # another job of the project took the number: count again
+            session.rollback()
+    raise JobFailed(f"could not number a new model version of project {project_id}")
+
+
+def _promote(session: Session, model_id: int) -> None:
+    for _ in range(3):
+        try:
+            models_service.promote(session, model_id=model_id)
+            return
+        except Conflict:  # a concurrent promotion; ours retires it on the next try
+            session.rollback()
+    raise JobFailed(f"could not promote model version {model_id}")
+
+
+def refresh_predictions(run: JobRun, parent_id: int, model_id: int, project_id: int) -> int | None:
+    """Queue one predict job for the scans not fully labelled (once per train job)."""
+    with run.ctx.db.session_factory() as session:
+        scans, _ = project_scans(session, project_id)
+        todo = [
+            s.id for s in scans if human_coverage(s, human_version(session, s.id)) < FULLY_LABELLED
+        ]
+        parent = lock_job(session, parent_id)
+        assert parent is not None
+        if "predict_job_id" in parent.result:
+            session.commit()
+            found: int | None = parent.result["predict_job_id"]
+            return found
+        job = None
+        if todo:
+            projects_service.get_project(session, project_id=project_id)
+            job = jobs_service.new_job(
+                type=JobType.predict,
+                payload=PredictPayload(
+                    project_id=project_id, scan_ids=todo, model_version_id=model_id
+                ),
+                user=None,
+                project_id=project_id,
+            )
+            job.created_by_id = parent.created_by_id
+            session.add(job)
+            session.flush()
+        parent.result = {**parent.result, "predict_job_id": None if job is None else job.id}
+        session.commit()
+    if job is None:
+        run.log("every scan is fully labelled: no predictions to refresh")
+        return None
+    run.ctx.enqueue(job.id)
+    run.log(f"queued predict job {job.id} for {len(todo)} scan(s)")
+    return job.id
