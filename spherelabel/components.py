@@ -28,7 +28,8 @@ class LinearTransform:
     def apply(self, x: np.ndarray) -> np.ndarray:
         """(N, C) float32 pixel values -> (N, 3) float32 component scores."""
         shift = (self.mean @ self.matrix).astype(np.float32)  # (x - m) M = x M - m M, no copy of x
-        return x @ self.matrix.astype(np.float32) - shift
+        # einsum keeps this tall-skinny product off multithreaded BLAS (slow under load)
+        return np.einsum("ij,jk->ik", x, self.matrix.astype(np.float32)) - shift
 
 
 def _orient(matrix: np.ndarray) -> np.ndarray:

@@ -94,7 +94,9 @@ class Scan:
         rot = self.pose[:3, :3]
         shift = self.pose[:3, 3] - self.offset
         local = self.xyz.astype(np.float64) - shift
-        return np.ascontiguousarray((local @ rot).astype(np.float32))
+        # einsum, not @: a tall (N,3)x(3,3) product through multithreaded BLAS is 10x slower
+        # when the cores are busy
+        return np.ascontiguousarray(np.einsum("ij,jk->ik", local, rot).astype(np.float32))
 
     def with_pose(self, pose: np.ndarray) -> Scan:
         """A copy with another scanner pose (4×4 scanner-to-world); points are unchanged."""

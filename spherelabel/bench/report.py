@@ -76,7 +76,8 @@ def write_results(
     m = payload["machine"]
     section = [
         f"\n## {name} — {stamp}\n",
-        f"Machine: {m['cpu_cores']} cores, {m['memory_gib']} GiB, {m['processor']}, Python {m['python']}.\n",
+        f"Machine: {m['cpu_cores']} cores, {m['memory_gib']} GiB, {m['processor']}, "
+        f"Python {m['python']}.\n",
     ]
     if notes:
         section.append(notes.strip() + "\n")
