@@ -15,7 +15,8 @@ from spherelabel.errors import ConfigError
 CPU_MEMBERS = "unet_tiny,segformer_mitb0,deeplabv3p_mnv2"
 
 SIMULATE_EPILOG = """\
-CPU defaults (about 15-20 min on 2 idle cores): 4 pool + 2 test synthetic mangrove scans on a 1°
+CPU defaults (estimated 20 min on 2 idle cores; with two members instead of three it took 22 min
+on 2 cores shared with other jobs): 4 pool + 2 test synthetic mangrove scans on a 1°
 grid (135 x 360), members unet_tiny, segformer_mitb0, deeplabv3p_mnv2 on IRZ_N3_CAP, 400 seed
 pixels per scan, 3 rounds of 4000 pixels, 8 epochs from scratch then 3 per fine-tune.
 Quick check: --step 2 --pool 2 --test 1 --rounds 1 --budget 500 --members unet_tiny,unet_tiny
