@@ -39,6 +39,10 @@ from spherelabel.errors import ConfigError
 SECTORS = 8
 
 
+def _rounded(value: float | None) -> float | None:
+    return None if value is None else round(value, 4)
+
+
 def _load() -> float:
     return round(os.getloadavg()[0], 2)
 
@@ -393,8 +397,8 @@ def run_loop_bench(args: argparse.Namespace) -> int:
         "members_direct_s": direct,
         "train_overhead": round(phases["members (training)"] / total_direct, 3),
         "decision": parent.result.get("decision"),
-        "val_miou": parent.result.get("val_miou"),
-        "active_val_miou": parent.result.get("active_val_miou"),
+        "val_miou": _rounded(parent.result.get("val_miou")),
+        "active_val_miou": _rounded(parent.result.get("active_val_miou")),
         "version": parent.result.get("version"),
         "review_items": None if predict is None else predict.result.get("review_items"),
         "load_average": loads,
