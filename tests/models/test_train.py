@@ -138,3 +138,23 @@ def test_augmentation_moves_labels_with_pixels() -> None:
             for g in groups:  # each group's channels, shuffled only among themselves
                 got = sorted(x[g, 0, j].tolist())
                 assert got == [100.0 * c + float(y[0, j]) for c in g]
+
+
+def test_precise_batchnorm_makes_eval_match_training_statistics() -> None:
+    from models.members import MemberConfig, build_member
+    from models.train import recalibrate_batchnorm
+
+    torch.manual_seed(0)
+    model = build_member(MemberConfig(name="unet_tiny", in_channels=3, num_classes=4))
+    x = 3.0 + 2.0 * torch.randn(4, 3, 32, 64)  # far from the initial running statistics
+    with torch.no_grad():
+        train_out = model.train()(x)
+        stale = model.eval()(x)
+        recalibrate_batchnorm(model, x, 4, torch.device("cpu"), amp=False)
+        fresh = model.eval()(x)
+    # the same statistics, up to the unbiased variance the running estimate keeps
+    before = (stale - train_out).abs().mean()
+    after = (fresh - train_out).abs().mean()
+    assert after < 0.1 * before, (float(after), float(before))
+    bn = next(m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d))
+    assert bn.momentum == 0.1  # restored
