@@ -45,6 +45,7 @@ from server.services import projects as projects_service
 from server.services import scans as scans_service
 from server.services import users as users_service
 from server.settings import Settings
+from spherelabel.review import ReviewParams
 from spherelabel.scan import UNLABELLED
 from tests.conftest import need_service
 from workers.config import WorkerConfig
@@ -110,6 +111,8 @@ def fast_config(**overrides: Any) -> WorkerConfig:
         "threads": 1,
         "worker_type": "thread",
         "max_attempts": 2,
+        # the test scans are coarse grids: regions of the default 50 px minimum may not exist there
+        "review": ReviewParams(min_area=4, open_radius=0),
     }
     return WorkerConfig(_env_file=None, **(base | overrides))
 
