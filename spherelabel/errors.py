@@ -9,7 +9,7 @@ from pathlib import Path
 
 
 class SphereLabelError(Exception):
-    """Base class of every user-facing error: ``problem`` for the reader, ``hint`` for what to do."""
+    """Base of every user-facing error: ``problem`` for the reader, ``hint`` for what to do."""
 
     def __init__(self, problem: str, *, path: str | Path | None = None, hint: str = "") -> None:
         self.path = None if path is None else str(path)

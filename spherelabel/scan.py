@@ -13,12 +13,12 @@ import numpy as np
 from .errors import LabelError, ScanReadError
 
 UNLABELLED = 255
-"""Label id of a point or pixel nobody labelled yet (ignored in training); distinct from Void (0)."""
+"""Label id of a point or pixel nobody labelled yet (ignored in training); not Void (0)."""
 
 
 @dataclass
 class ReadReport:
-    """What a reader did to the file's points (shown by ``spherelabel info`` and stored on ingest)."""
+    """What a reader did to the file's points (shown by ``spherelabel info``, stored on ingest)."""
 
     points_in_file: int = 0
     dropped_non_finite: int = 0

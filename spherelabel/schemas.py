@@ -1,9 +1,9 @@
 """Class schemas: ids, names, colours, validated from TOML/YAML files.
 
-Built-in schemas live in ``spherelabel/configs/schemas``; a user schema is any file of the same shape.
-Id ``0`` is Void (a pixel with no return) by convention; ``255`` (``UNLABELLED``) means "not labelled
-yet" and is never a class. ``source_map`` translates ids of a dataset's own files (Semantic3D,
-SemanticKITTI) into the schema's ids.
+Built-in schemas live in ``spherelabel/configs/schemas``; a user schema is any file of the same
+shape. Id ``0`` is Void (a pixel with no return) by convention; ``255`` (``UNLABELLED``) means
+"not labelled yet" and is never a class. ``source_map`` translates ids of a dataset's own files
+(Semantic3D, SemanticKITTI) into the schema's ids.
 """
 
 from __future__ import annotations

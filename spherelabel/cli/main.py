@@ -2,8 +2,9 @@
 
 Each package owns its subcommands in a ``cli`` module exposing ``register(subparsers)`` and, for
 benchmarks, ``register_bench(bench_subparsers)``. Modules are imported here by name, so the domain
-core never imports ``models``/``server``/``workers``; those modules import torch/fastapi lazily inside
-their handlers, so ``spherelabel --help`` stays fast. Bad input exits 2 with one line on stderr.
+core never imports ``models``/``server``/``workers``; those modules import torch/fastapi lazily
+inside their handlers, so ``spherelabel --help`` stays fast. Bad input exits 2 with one line on
+stderr.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ class OneLineParser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="spherelabel",
-        description="SphereLabel: human-in-the-loop semantic labelling of TLS scans on spherical maps.",
+        description="SphereLabel: human-in-the-loop labelling of TLS scans on spherical maps.",
     )
     parser.add_argument("--version", action="version", version="spherelabel 0.1.0")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)

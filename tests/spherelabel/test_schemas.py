@@ -88,7 +88,8 @@ def test_user_schema_toml_and_yaml(tmp_path: Path) -> None:
     [
         ('name = "x"\n[[classes]]\nid = 0\nname = "Void"\ncolor = "red"\n', "classes"),
         (
-            'name = "x"\n[[classes]]\nid = 0\nname="a"\ncolor="#000000"\n[[classes]]\nid = 2\nname="b"\n'
+            'name = "x"\n[[classes]]\nid = 0\nname="a"\ncolor="#000000"\n'
+            '[[classes]]\nid = 2\nname="b"\n'
             'color="#000000"\n',
             "without gaps",
         ),
