@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 
 from spherelabel.errors import ConfigError, LabelError
+from spherelabel.projected import projected_folders as scan_folders
 from spherelabel.render import read_png
 from spherelabel.scan import UNLABELLED
 
-MANIFEST = "manifest.json"
 LABELS_PNG = "labels.png"
 PSEUDO_PNG = "pseudo_label.png"
 CONFIDENCE_NPY = "confidence.npy"
@@ -76,23 +76,6 @@ class ScanSample:
             )
         index = [self.channels.index(c) for c in channels]
         return np.ascontiguousarray(self.cube[index], dtype=np.float32)
-
-
-def scan_folders(data_dir: str | Path) -> list[Path]:
-    """Projected-scan folders under ``data_dir`` (itself if it is one), sorted by name."""
-    root = Path(data_dir)
-    if (root / MANIFEST).is_file():
-        return [root]
-    if not root.is_dir():
-        raise ConfigError("data folder not found", path=root)
-    found = sorted(p.parent for p in root.glob(f"*/{MANIFEST}"))
-    if not found:
-        raise ConfigError(
-            "no projected scan (folder with manifest.json) found",
-            path=root,
-            hint="create them with `spherelabel project`",
-        )
-    return found
 
 
 def read_mask(path: Path, shape: tuple[int, int]) -> np.ndarray:

@@ -32,7 +32,7 @@ from .backproject import BackprojectParams
 from .errors import ConfigError, LabelError, ScanReadError
 from .io.atomic import atomic_output
 from .progress import ProgressFn, no_progress, scaled
-from .projected import MANIFEST, ProjectedScan, load_projected
+from .projected import MANIFEST, ProjectedScan, load_projected, projected_folders
 from .projection import GridParams, Projection, project
 from .refine import RefineParams, Stage3, class_histogram, stage3
 from .scan import Scan
@@ -40,23 +40,6 @@ from .schemas import ClassSchema, load_schema
 
 ExportFormat = Literal["ply", "las", "laz"]
 EXPORT_FORMATS: tuple[str, ...] = ("ply", "las", "laz")
-
-
-def projected_folders(data_dir: str | Path) -> list[Path]:
-    """Projected-scan folders under ``data_dir`` (itself if it is one), sorted by name."""
-    root = Path(data_dir)
-    if (root / MANIFEST).is_file():
-        return [root]
-    if not root.is_dir():
-        raise ConfigError("data folder not found", path=root)
-    found = sorted(p.parent for p in root.glob(f"*/{MANIFEST}"))
-    if not found:
-        raise ConfigError(
-            "no projected scan (folder with manifest.json) found",
-            path=root,
-            hint="create them with `spherelabel project`",
-        )
-    return found
 
 
 @dataclass

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScanReadError
+from .errors import ConfigError, ScanReadError
 from .io.atomic import atomic_output
 from .maps import CUBE_FORMAT, FeatureCube, correlation, density_map
 from .projection import Projection
@@ -196,3 +196,20 @@ def load_projected(directory: str | Path, *, mmap: bool = False) -> ProjectedSca
         range=arrays["range"],
         labels=labels,
     )
+
+
+def projected_folders(data_dir: str | Path) -> list[Path]:
+    """Projected-scan folders under ``data_dir`` (itself if it is one), sorted by name."""
+    root = Path(data_dir)
+    if (root / MANIFEST).is_file():
+        return [root]
+    if not root.is_dir():
+        raise ConfigError("data folder not found", path=root)
+    found = sorted(p.parent for p in root.glob(f"*/{MANIFEST}"))
+    if not found:
+        raise ConfigError(
+            "no projected scan (folder with manifest.json) found",
+            path=root,
+            hint="create them with `spherelabel project`",
+        )
+    return found

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..errors import ConfigError, SphereLabelError
-from ..projected import MANIFEST, ProjectedScan, load_projected
+from ..projected import MANIFEST, ProjectedScan, load_projected, projected_folders
 from ..schemas import ClassSchema, load_schema
 from .effort import EffortEvent, read_events
 
@@ -90,21 +90,6 @@ class ReportSource(Protocol):
         ...
 
 
-def _folders(root: Path) -> list[Path]:
-    if (root / MANIFEST).is_file():
-        return [root]
-    if not root.is_dir():
-        raise ConfigError("data folder not found", path=root)
-    found = sorted(p.parent for p in root.glob(f"*/{MANIFEST}"))
-    if not found:
-        raise ConfigError(
-            "no projected scan (folder with manifest.json) found",
-            path=root,
-            hint="create them with `spherelabel project`",
-        )
-    return found
-
-
 def _npy(path: Path) -> np.ndarray | None:
     return np.load(path, allow_pickle=False) if path.is_file() else None
 
@@ -127,7 +112,7 @@ class FolderSource:
         self.refined = None if refined is None else Path(refined)
         self.events_path = None if events is None else Path(events)
         self.read_points = read_points
-        self._folders = _folders(self.data)
+        self._folders = projected_folders(self.data)
         for option, path in (("--pred", self.pred), ("--refined", self.refined)):
             if path is not None and not path.is_dir():
                 raise ConfigError(f"{option} folder not found", path=path)
