@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -32,11 +32,20 @@ from .backproject import BackprojectParams
 from .errors import ConfigError, LabelError, ScanReadError
 from .io.atomic import atomic_output
 from .progress import ProgressFn, no_progress, scaled
-from .projected import MANIFEST, ProjectedScan, load_projected, projected_folders
+from .projected import (
+    MANIFEST,
+    ProjectedScan,
+    load_point_features,
+    load_projected,
+    projected_folders,
+)
 from .projection import GridParams, Projection, project
 from .refine import RefineParams, Stage3, class_histogram, stage3
 from .scan import Scan
 from .schemas import ClassSchema, load_schema
+
+if TYPE_CHECKING:
+    from .features import PointFeatures
 
 ExportFormat = Literal["ply", "las", "laz"]
 EXPORT_FORMATS: tuple[str, ...] = ("ply", "las", "laz")
@@ -53,10 +62,24 @@ class ProjectedCloud:
     projected: ProjectedScan
     schema: ClassSchema
     notes: list[str] = field(default_factory=list)
+    _stage1: PointFeatures | None = field(default=None, repr=False)
 
     @property
     def grid(self) -> GridParams:
         return self.projection.grid
+
+    def stage1_features(self) -> PointFeatures:
+        """Stage 1's per-point features: point_features.npy when the folder has it, else
+        recomputed once with the manifest's feature parameters (older folders)."""
+        if self._stage1 is None:
+            self._stage1 = load_point_features(self.folder)
+        if self._stage1 is None:
+            from .features import FeatureParams, compute_features
+
+            params = FeatureParams.model_validate(self.projected.manifest.get("features") or {})
+            self._stage1 = compute_features(self.scan.scanner_xyz(), params)
+            self.notes.append("no point_features.npy: Stage 1 features recomputed")
+        return self._stage1
 
 
 def _source_file(folder: Path, source: dict[str, Any]) -> Path:
@@ -217,11 +240,13 @@ def export_cloud(
     out.mkdir(parents=True, exist_ok=True)
     bp_params = backproject_params or BackprojectParams()
     rf_params = refine_params or RefineParams(void_id=cloud.schema.void)
+    stage1 = cloud.stage1_features() if rf_params.rf else None
     result = stage3(
         mask,
         cloud.projection,
         cloud.scan.scanner_xyz(),
         intensity=cloud.scan.intensity,
+        stage1=stage1,
         backproject_params=bp_params,
         refine_params=rf_params,
         progress=scaled(progress, 0.0, 0.9),
@@ -232,6 +257,7 @@ def export_cloud(
     record.files += write_masks(out, cloud.name, result, cloud.schema)
     params = {"backproject": bp_params.model_dump(), "refine": rf_params.model_dump()}
     report = stage3_report(result, cloud.schema, params)
+    report["notes"] = [*cloud.notes, *report["notes"]]
     if sphere_step is not None:
         path, report["virtual_sphere"] = write_label_sphere(out, cloud, result, sphere_step)
         record.files.append(path)

@@ -7,6 +7,8 @@ Layout of one folder (one scan on one grid):
     pixel.npy         (N, 2) int32 (row, col) of each point; -1 = outside the grid
     density.npy       (H, W) int32 points per pixel
     range.npy         (H, W) float32 range of the winning point (m); 0 = no point
+    point_features.npy  (N, 8) float32 Stage 1's per-point features (nx ny nz l1 l2 l3
+                      neighbor_count radius; NaN where invalid), reused by Stage 3; optional
     labels.png        (H, W) uint8 ground-truth class ids of the winning point; 0 = Void where no
                       point, 255 = not labelled (only when the scan has labels)
     correlation.json  Pearson correlation of the channels over valid pixels
@@ -22,7 +24,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,8 +42,13 @@ from .render import (
 )
 from .stacks import resolve
 
+if TYPE_CHECKING:
+    from .features import PointFeatures
+
 MANIFEST = "manifest.json"
 ARRAYS = ("cube", "winner", "pixel", "density", "range")
+POINT_FEATURES = "point_features.npy"
+POINT_FEATURE_COLUMNS = ("nx", "ny", "nz", "l1", "l2", "l3", "neighbor_count", "radius")
 
 
 @dataclass
@@ -107,6 +114,7 @@ def save_projected(
     labels: np.ndarray | None = None,
     palette: np.ndarray | None = None,
     previews: bool = True,
+    point_features: PointFeatures | None = None,
 ) -> Path:
     """Write one projected scan into ``directory`` (created if needed); returns the folder.
 
@@ -116,6 +124,7 @@ def save_projected(
         labels: (H, W) uint8 ground-truth mask (``maps.label_mask``) or None.
         palette: (256, 3) uint8 class colours for the labels preview (schema ``palette()``).
         previews: also write previews/*.png.
+        point_features: the per-point features the cube was built from (point_features.npy).
     """
     folder = Path(directory)
     folder.mkdir(parents=True, exist_ok=True)
@@ -131,6 +140,21 @@ def save_projected(
     for name, array in arrays.items():
         _save_npy(folder / f"{name}.npy", array)
         files[f"{name}.npy"] = {"shape": list(array.shape), "dtype": str(array.dtype)}
+    if point_features is not None:
+        table = np.column_stack(
+            [
+                point_features.normals,
+                point_features.eigenvalues,
+                point_features.neighbor_count,
+                point_features.radius,
+            ]
+        ).astype(np.float32)
+        _save_npy(folder / POINT_FEATURES, table)
+        files[POINT_FEATURES] = {
+            "shape": list(table.shape),
+            "dtype": "float32",
+            "columns": list(POINT_FEATURE_COLUMNS),
+        }
     if labels is not None:
         if labels.shape != projection.winner.shape or labels.dtype != np.uint8:
             raise ScanReadError(f"label mask must be {projection.winner.shape} uint8")
@@ -195,6 +219,35 @@ def load_projected(directory: str | Path, *, mmap: bool = False) -> ProjectedSca
         density=arrays["density"],
         range=arrays["range"],
         labels=labels,
+    )
+
+
+def load_point_features(directory: str | Path) -> PointFeatures | None:
+    """Stage 1's per-point features saved next to the cube, or None when the folder has none."""
+    from .features import PointFeatures
+
+    folder = Path(directory)
+    path = folder / POINT_FEATURES
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return None
+    entry = manifest.get("files", {}).get(POINT_FEATURES)
+    if entry is None or not path.is_file():
+        return None
+    try:
+        table = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ScanReadError(f"cannot read {POINT_FEATURES}: {exc}", path=folder) from exc
+    if list(table.shape) != entry.get("shape") or table.shape[1:] != (len(POINT_FEATURE_COLUMNS),):
+        raise ScanReadError(f"{POINT_FEATURES} has shape {table.shape}", path=folder)
+    eig = np.ascontiguousarray(table[:, 3:6])
+    return PointFeatures(
+        normals=np.ascontiguousarray(table[:, 0:3]),
+        eigenvalues=eig,
+        neighbor_count=table[:, 6].astype(np.int32),
+        valid=np.isfinite(eig[:, 2]),
+        radius=np.ascontiguousarray(table[:, 7]),
     )
 
 

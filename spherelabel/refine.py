@@ -6,9 +6,16 @@
 2. Random Forest (Eqs. rf_core, rf_update): the *reliable core* is the points whose back-projected
    label equals their neighbours' majority (with a share ≥ ``core_min_share``) and is not Void.
    A class-balanced forest is trained on a bounded, class-balanced sample of the core on multiscale
-   per-point features (xyz, normals, eigen-descriptors at two radii, intensity, range) and applied
-   to the *suspect* points (labelled, not core): where its top probability is ≥ ``rf_confidence``
-   (0.85 in the authors' code; the paper's text says 0.8) its class wins, otherwise the kNN label.
+   per-point features and applied to the *suspect* points (labelled, not core): where its top
+   probability is ≥ ``rf_confidence`` (0.85 in the authors' code; the paper's text says 0.8) its
+   class wins, otherwise the kNN label.
+
+The features: xyz, range, intensity, and the eigen-descriptors at two scales. The fine scale is
+Stage 1's own per-point features (``features.compute_features``, what the projected folder keeps in
+point_features.npy), reused rather than recomputed; the coarse scale (``coarse_radius_m``) is
+computed on a voxel-subsampled cloud (one centroid per ``coarse_voxel_m`` voxel, ~10× fewer
+points) and gathered back to the points of each voxel, so it costs a fraction of a second scale
+on the full cloud.
 
 Then the refined labels are re-projected to a 2D mask (each pixel: its winner's label) with a diff
 mask against the mask before refinement, and class histograms before/after (paper Fig. S3 d).
@@ -19,6 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -28,6 +36,9 @@ from .errors import LabelError
 from .progress import ProgressFn, no_progress, scaled
 from .projection import Projection
 from .scan import UNLABELLED
+
+if TYPE_CHECKING:
+    from .features import PointFeatures
 
 
 class RefineParams(BaseModel):
@@ -56,8 +67,11 @@ class RefineParams(BaseModel):
         default=20_000, ge=10, description="core points per class in training"
     )
     rf_n_jobs: int = Field(default=2, ge=1, le=64, description="forest worker threads")
-    feature_radii_m: tuple[float, float] = Field(
-        default=(0.1, 0.3), description="neighbourhood radii (m) of the two descriptor scales"
+    coarse_radius_m: float | None = Field(
+        default=0.3, gt=0, description="coarse descriptor scale (m); None: Stage 1's scale only"
+    )
+    coarse_voxel_m: float = Field(
+        default=0.1, gt=0, description="voxel side of the cloud the coarse scale is computed on"
     )
     void_id: int | None = Field(default=0, ge=0, le=254, description="Void class id (never core)")
     seed: int = 0
@@ -128,38 +142,85 @@ def knn_vote(
     return voted, majority, share
 
 
+def voxel_centroids(xyz: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centroids of the occupied ``voxel_m`` voxels of (N, 3) float32 ``xyz``.
+
+    Returns (V, 3) float32 centroids and (N,) int64 the voxel of each point (-1: non-finite point).
+    """
+    finite = np.isfinite(xyz).all(axis=1)
+    voxel = np.full(len(xyz), -1, dtype=np.int64)
+    pts = xyz[finite].astype(np.float64)
+    if not len(pts):
+        return np.zeros((0, 3), dtype=np.float32), voxel
+    cells = np.floor((pts - pts.min(axis=0)) / voxel_m).astype(np.int64)
+    span = cells.max(axis=0) + 1
+    key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    _, inverse = np.unique(key, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    counts = np.bincount(inverse).astype(np.float64)
+    centroids = np.stack(
+        [np.bincount(inverse, weights=pts[:, a]) / counts for a in range(3)], axis=1
+    )
+    voxel[finite] = inverse
+    return centroids.astype(np.float32), voxel
+
+
+def coarse_descriptors(
+    xyz: np.ndarray, radius_m: float, voxel_m: float, *, progress: ProgressFn = no_progress
+) -> dict[str, np.ndarray]:
+    """Eigen-descriptors at ``radius_m`` of the voxel centroids, gathered back to every point.
+
+    Args:
+        xyz: (N, 3) float32 scanner-frame points.
+
+    Returns:
+        name -> (N,) float32 descriptor of the point's voxel (NaN: invalid or non-finite point).
+    """
+    from .features import FeatureParams, compute_features
+
+    centroids, voxel = voxel_centroids(xyz, voxel_m)
+    feats = compute_features(centroids, FeatureParams(radius=radius_m), progress=progress)
+    out = {}
+    for name, values in feats.descriptors().items():
+        gathered = np.append(values, np.float32(np.nan))[voxel]  # voxel -1 -> the NaN
+        out[name] = gathered.astype(np.float32)
+    return out
+
+
 def point_features(
     xyz: np.ndarray,
     intensity: np.ndarray | None,
-    radii: tuple[float, float],
+    fine: PointFeatures,
     *,
+    coarse_radius_m: float | None = 0.3,
+    coarse_voxel_m: float = 0.1,
     progress: ProgressFn = no_progress,
 ) -> tuple[np.ndarray, list[str]]:
     """Multiscale per-point features for the forest: (N, F) float32 and the F column names.
 
-    xyz and range (scanner frame), normals of the finer scale, the eigen-descriptors at both
-    radii, intensity when the scan has one. Invalid features (too few neighbours) are -1, a value
-    no descriptor takes, so the forest can split on "no neighbourhood".
+    xyz and range (scanner frame), normals and eigen-descriptors of Stage 1's ``fine`` features,
+    the coarse descriptors (``coarse_descriptors``) unless ``coarse_radius_m`` is None, intensity
+    when the scan has one. Invalid features (too few neighbours) are -1, a value no descriptor
+    takes, so the forest can split on "no neighbourhood".
 
     Args:
         xyz: (N, 3) float32 scanner-frame points.
         intensity: (N,) float or None.
-        radii: the two neighbourhood radii (m).
+        fine: Stage 1's per-point features of ``xyz`` (``features.compute_features``).
     """
-    from .features import FeatureParams, compute_features
-
+    if len(fine) != len(xyz):
+        raise LabelError(f"{len(fine)} per-point features for {len(xyz)} points")
     columns = [xyz[:, 0], xyz[:, 1], xyz[:, 2], np.linalg.norm(xyz, axis=1)]
-    names = ["x", "y", "z", "range"]
-    for scale, radius in enumerate(radii):
-        feats = compute_features(
-            xyz, FeatureParams(radius=radius), progress=scaled(progress, scale / 2, (scale + 1) / 2)
-        )
-        if scale == 0:
-            columns += [feats.normals[:, 0], feats.normals[:, 1], feats.normals[:, 2]]
-            names += ["nx", "ny", "nz"]
-        for name, values in feats.descriptors().items():
+    names = ["x", "y", "z", "range", "nx", "ny", "nz"]
+    columns += [fine.normals[:, 0], fine.normals[:, 1], fine.normals[:, 2]]
+    for name, values in fine.descriptors().items():
+        columns.append(values)
+        names.append(name)
+    if coarse_radius_m is not None:
+        coarse = coarse_descriptors(xyz, coarse_radius_m, coarse_voxel_m, progress=progress)
+        for name, values in coarse.items():
             columns.append(values)
-            names.append(f"{name}@{radius:g}")
+            names.append(f"{name}@{coarse_radius_m:g}")
     if intensity is not None:
         columns.append(np.asarray(intensity, dtype=np.float32))
         names.append("intensity")
@@ -235,6 +296,7 @@ def refine(
     params: RefineParams | None = None,
     *,
     intensity: np.ndarray | None = None,
+    stage1: PointFeatures | None = None,
     features: tuple[np.ndarray, list[str]] | None = None,
     progress: ProgressFn = no_progress,
 ) -> Refinement:
@@ -245,7 +307,9 @@ def refine(
         labels: (N,) uint8 back-projected labels; 255 = unlabelled.
         params: RefineParams() by default.
         intensity: (N,) intensity for the forest's features (None: not used).
-        features: precomputed ``point_features`` output (else computed here when the forest runs).
+        stage1: Stage 1's per-point features of ``xyz`` (the fine scale); when None and the
+            forest runs they are computed here with ``FeatureParams()`` (noted: slow).
+        features: a precomputed ``point_features`` table (wins over ``stage1``).
     """
     params = params or RefineParams()
     xyz = np.ascontiguousarray(xyz, dtype=np.float32)
@@ -267,13 +331,25 @@ def refine(
     names: list[str] = []
     if params.rf:
         progress(0.3, "refine: features")
-        t0 = time.perf_counter()
         if features is None:
+            if stage1 is None:
+                from .features import FeatureParams, compute_features
+
+                t0 = time.perf_counter()
+                stage1 = compute_features(xyz, FeatureParams(), progress=scaled(progress, 0.3, 0.6))
+                timings["stage1_features"] = time.perf_counter() - t0
+                notes.append("Stage 1 features were not given: recomputed (FeatureParams())")
+            t0 = time.perf_counter()
             features = point_features(
-                xyz, intensity, params.feature_radii_m, progress=scaled(progress, 0.3, 0.7)
+                xyz,
+                intensity,
+                stage1,
+                coarse_radius_m=params.coarse_radius_m,
+                coarse_voxel_m=params.coarse_voxel_m,
+                progress=scaled(progress, 0.6, 0.7),
             )
+            timings["features"] = time.perf_counter() - t0
         table, names = features
-        timings["features"] = time.perf_counter() - t0
         progress(0.7, "refine: random forest")
         final, override = rf_relabel(table, labels, core, suspect, voted, params, timings, notes)
     progress(1.0, "refine: done")
@@ -325,6 +401,7 @@ def stage3(
     xyz: np.ndarray,
     *,
     intensity: np.ndarray | None = None,
+    stage1: PointFeatures | None = None,
     backproject_params: BackprojectParams | None = None,
     refine_params: RefineParams | None = None,
     progress: ProgressFn = no_progress,
@@ -336,12 +413,21 @@ def stage3(
         proj: projection of ``xyz``.
         xyz: (N, 3) float32 scanner-frame points.
         intensity: (N,) or None, a forest feature.
+        stage1: Stage 1's per-point features of ``xyz`` (else recomputed; see ``refine``).
     """
     progress(0.0, "back-projection")
+    t0 = time.perf_counter()
     bp = back_project(mask, proj, xyz, backproject_params)
+    bp_s = time.perf_counter() - t0
     ref = refine(
-        xyz, bp.labels, refine_params, intensity=intensity, progress=scaled(progress, 0.1, 0.95)
+        xyz,
+        bp.labels,
+        refine_params,
+        intensity=intensity,
+        stage1=stage1,
+        progress=scaled(progress, 0.1, 0.95),
     )
+    ref.timings = {"backprojection": bp_s, **ref.timings}
     before = reproject(bp.labels, proj)
     refined = reproject(ref.labels, proj)
     progress(1.0, "stage 3 done")

@@ -206,7 +206,12 @@ def _process(storage: Storage, inputs: _Inputs, progress: ProgressFn) -> _Output
         )
         gt = None if scan.labels is None else label_mask(projection, scan.labels)
         folder = save_projected(
-            work / "projected", cube, projection, labels=gt, palette=schema.palette()
+            work / "projected",
+            cube,
+            projection,
+            labels=gt,
+            palette=schema.palette(),
+            point_features=features,
         )
         progress(0.92, "storing artefacts")
         artefacts = [

@@ -167,7 +167,10 @@ def project_one(
     if scan.labels is not None:
         labels = label_mask(projection, scan.labels)
         palette = load_schema(schema or scan.schema or DEFAULT_SCHEMA).palette()
-    save_projected(out, cube, projection, labels=labels, palette=palette, previews=previews)
+    save_projected(
+        out, cube, projection, labels=labels, palette=palette, previews=previews,
+        point_features=features,
+    )  # fmt: skip
     progress(1.0, "done")
     h, w = grid.shape
     valid = cube.manifest["valid_pixels"]

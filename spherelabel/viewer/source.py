@@ -171,6 +171,7 @@ class FolderSource:
                     proj,
                     xyz,
                     intensity=scan.intensity,
+                    stage1=cloud.stage1_features(),
                     refine_params=RefineParams(void_id=cloud.schema.void),
                 ).labels
             )

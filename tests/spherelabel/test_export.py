@@ -46,6 +46,23 @@ def test_open_cloud_reads_the_points_back(projected: Path) -> None:
     assert mask is not None and own is not None and np.array_equal(mask, own)
 
 
+def test_stage1_features_are_persisted_and_reused(projected: Path) -> None:
+    from spherelabel.features import FeatureParams, compute_features
+    from spherelabel.projected import POINT_FEATURES, load_point_features
+
+    folder = projected_folders(projected)[0]
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["files"][POINT_FEATURES]["columns"][:3] == ["nx", "ny", "nz"]
+    stored = load_point_features(folder)
+    cloud = open_cloud(folder)
+    assert stored is not None and len(stored) == len(cloud.scan)
+    fresh = compute_features(cloud.scan.scanner_xyz(), FeatureParams(**manifest["features"]))
+    assert np.array_equal(stored.valid, fresh.valid)
+    assert np.allclose(stored.eigenvalues, fresh.eigenvalues, equal_nan=True)
+    assert np.array_equal(stored.neighbor_count, fresh.neighbor_count)
+    assert cloud.stage1_features() is cloud.stage1_features() and not cloud.notes  # loaded once
+
+
 def test_ply_export_round_trips_labels_colours_and_masks(projected: Path, tmp_path: Path) -> None:
     records = export_projected(projected, tmp_path, fmt="ply", refine_params=QUICK)
     assert [r.name for r in records] == ["plot0", "plot1"] and not any(r.skipped for r in records)

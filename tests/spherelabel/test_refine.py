@@ -17,12 +17,14 @@ from spherelabel.refine import (
     RefineParams,
     balanced_sample,
     class_histogram,
+    coarse_descriptors,
     diff_mask,
     knn_vote,
     point_features,
     refine,
     reproject,
     stage3,
+    voxel_centroids,
 )
 from spherelabel.scan import Scan
 from spherelabel.schemas import load_schema
@@ -122,18 +124,39 @@ def test_params_validate_and_round_trip() -> None:
 
 @pytest.mark.slow
 def test_stage3_with_multiscale_features_recovers_the_ground_truth() -> None:
-    """The whole Stage 3 (real features at two radii) from the GT and from a noisy mask."""
+    """The whole Stage 3 (Stage 1's features + a voxel-subsampled coarse scale) from the GT and
+    from a noisy mask."""
+    from spherelabel.features import FeatureParams, compute_features
+
     scan, proj, gt = synthetic()
     xyz, truth = scan.scanner_xyz(), scan.labels
     assert truth is not None
-    feats = point_features(xyz, scan.intensity, FAST.feature_radii_m)
+    stage1 = compute_features(xyz, FeatureParams(radius=0.1))
+    feats = point_features(xyz, scan.intensity, stage1, coarse_radius_m=0.3)
     assert feats[0].shape == (len(xyz), len(feats[1])) and np.isfinite(feats[0]).all()
-    assert {"nx", "linearity@0.1", "verticality@0.3", "intensity"} <= set(feats[1])
+    assert {"nx", "linearity", "verticality@0.3", "intensity"} <= set(feats[1])
     for mask in (gt, noisy_mask(gt, 0.05, seed=1)):
         naive = np.mean(back_project_naive(mask, proj) == truth)
-        result = stage3(mask, proj, xyz, intensity=scan.intensity, refine_params=FAST)
+        result = stage3(
+            mask, proj, xyz, intensity=scan.intensity, stage1=stage1, refine_params=FAST
+        )
+        assert "features" in result.refinement.timings and not result.refinement.notes
         final = np.mean(result.labels == truth)
         assert final > naive + 0.02, (final, naive)
         before = reproject(result.backprojection.labels, proj)
         assert np.array_equal(result.diff, before != result.refined_mask)
         assert result.refined_mask.shape == proj.shape
+
+
+def test_coarse_scale_is_computed_on_voxel_centroids() -> None:
+    rng = np.random.default_rng(0)
+    xyz = rng.random((5000, 3)).astype(np.float32)
+    xyz[0] = np.nan
+    centroids, voxel = voxel_centroids(xyz, 0.25)
+    assert voxel[0] == -1 and voxel[1:].min() == 0 and len(centroids) == voxel.max() + 1 <= 64
+    for v in (0, 7):
+        assert np.allclose(centroids[v], xyz[voxel == v].mean(axis=0), atol=1e-5)
+    coarse = coarse_descriptors(xyz, 0.6, 0.25)
+    assert np.isnan(coarse["planarity"][0]) and np.isfinite(coarse["planarity"][1:]).all()
+    same = voxel == voxel[1]
+    assert np.all(coarse["linearity"][same] == coarse["linearity"][1])  # one value per voxel
