@@ -2,8 +2,9 @@
 
 The paper's ensemble is UNet++/ResNet-34, DeepLabV3+/EfficientNet-B3 and SegFormer/MiT-B1
 (``PAPER_ENSEMBLE``). Smaller members train on a CPU for the demo and the tests
-(``DEMO_ENSEMBLE``, ``unet_tiny``). A member's name plus its build options (channels, classes,
-fusion) is all a checkpoint needs to rebuild it, as in segmentation_models_pytorch's model zoo.
+(``DEMO_ENSEMBLE``, with lighter decoders; ``unet_tiny``). A member's name plus its build options
+(channels, classes, fusion) is all a checkpoint needs to rebuild it, as in smp's model zoo (so a
+checkpoint saved before a member's definition changed no longer loads).
 This module imports no torch: the CLI lists members without loading it.
 """
 
@@ -81,6 +82,10 @@ def parse_member_list(text: str) -> list[str]:
 
 
 _DEEPLAB_OS = 16  # smp's default output stride for DeepLabV3+
+# Demo members train on a CPU: smp's default U-Net decoder (256, 128, 64, 32, 16) costs about as
+# much as the ResNet-18 encoder; half of it makes a training step ~25 % cheaper (1 thread, 5
+# tiles of 288 x 224), as does SegFormer's head at 64 channels instead of 128 (~35 %).
+_DEMO_UNET_DECODER = (128, 64, 32, 16, 16)
 
 for _spec in (
     MemberSpec("unetpp_r34", "UnetPlusPlus", "resnet34", description="UNet++ / ResNet-34 (paper)"),
@@ -93,7 +98,13 @@ for _spec in (
         description="DeepLabV3+ / EfficientNet-B3 (paper)",
     ),
     MemberSpec("segformer_mitb1", "Segformer", "mit_b1", description="SegFormer / MiT-B1 (paper)"),
-    MemberSpec("unet_r18", "Unet", "resnet18", description="U-Net / ResNet-18 (demo size)"),
+    MemberSpec(
+        "unet_r18",
+        "Unet",
+        "resnet18",
+        arch_kwargs={"decoder_channels": _DEMO_UNET_DECODER},
+        description="U-Net / ResNet-18, half-width decoder (demo size)",
+    ),
     MemberSpec(
         "deeplabv3p_mnv2",
         "DeepLabV3Plus",
@@ -106,7 +117,7 @@ for _spec in (
         "segformer_mitb0",
         "Segformer",
         "mit_b0",
-        arch_kwargs={"decoder_segmentation_channels": 128},
+        arch_kwargs={"decoder_segmentation_channels": 64},
         description="SegFormer / MiT-B0 (demo size)",
     ),
     MemberSpec(

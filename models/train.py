@@ -5,8 +5,11 @@ a horizontal flip, optionally a shuffle of the channels within each 3-channel gr
 tiles with wrapping buffers, and the tiles of all scans are shuffled into batches. The loss is
 0.5 Dice + 0.5 CE on tile cores with per-pixel weights (``losses``). Adam; after each epoch the
 member is scored on the validation scans and the best epoch (validation mIoU without Void) is kept;
-training stops after ``patience`` epochs without improvement. Without validation scans the
-training loss decides instead. Mixed precision on CUDA.
+training stops after ``patience`` epochs without improvement, after ``epochs``, or once
+``time_budget_s`` has passed. Without validation scans the training loss decides instead. Tiles
+whose core holds no labelled pixel are left out (they carry no loss). Mixed precision on CUDA;
+channels-last memory layout (faster convolutions on CPU). ``progress`` is called after every
+batch, so a callback that raises (a cancelled job) stops training within one step.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
 from spherelabel.errors import ConfigError
-from spherelabel.progress import ProgressFn, no_progress
+from spherelabel.progress import ProgressFn, no_progress, scaled
 from spherelabel.schemas import ClassSchema
 
 from .checkpoint import (
@@ -70,6 +73,11 @@ class TrainParams(BaseModel):
     dice_share: float = Field(default=0.5, ge=0, le=1)
     precise_bn: bool = Field(
         default=True, description="recompute batch-norm statistics after each epoch"
+    )
+    time_budget_s: float | None = Field(
+        default=None,
+        gt=0,
+        description="no new epoch starts after this many seconds (early stopping still applies)",
     )
 
 
@@ -160,7 +168,7 @@ def train_member(
     model = build_member(config, encoder_weights=None if warm else encoder_weights)
     if warm is not None:
         _warm_start(model, config, schema, warm, init_from)
-    model.to(device)
+    model.to(device=device, memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=params.lr, weight_decay=params.weight_decay)
     scaler = torch.amp.GradScaler("cuda", enabled=params.amp and device.type == "cuda")
     data = [_prepare(s, inputs, schema.void, params) for s in labelled]
@@ -179,12 +187,15 @@ def train_member(
     )
     history: list[EpochReport] = []
     best_score, best_state, stale = -math.inf, copy.deepcopy(model.state_dict()), 0
+    started = time.perf_counter()
     for epoch in range(1, params.epochs + 1):
         t0 = time.perf_counter()
         model.train()
-        loss = _epoch(model, opt, scaler, data, groups, params, schema.void, device, rng)
+        step = scaled(progress, (epoch - 1) / params.epochs, epoch / params.epochs)
+        loss = _epoch(model, opt, scaler, data, groups, params, schema.void, device, rng, step)
         scores = None
         if val:
+            step(1.0, f"{name} epoch {epoch}: validating")
             scores = evaluate(
                 model,
                 inputs,
@@ -215,6 +226,9 @@ def train_member(
             on_epoch(report)
         progress(epoch / params.epochs, f"{name} epoch {epoch}: loss {loss:.4f}")
         if stale >= params.patience:
+            break
+        budget = params.time_budget_s
+        if budget is not None and time.perf_counter() - started >= budget:
             break
     model.load_state_dict(best_state)
     meta.metrics["epochs_run"] = len(history)
@@ -311,8 +325,12 @@ def _epoch(
     void_id: int,
     device: torch.device,
     rng: np.random.Generator,
+    progress: ProgressFn = no_progress,
 ) -> float:
-    """One pass over every tile of every (augmented) scan; the mean loss per step."""
+    """One pass over every tile of every (augmented) scan; the mean loss per step.
+
+    ``progress`` gets the fraction of the epoch's batches done after each batch.
+    """
     xs, ys, ws = [], [], []
     for d in data:
         image, labels, weight = augment(
@@ -334,14 +352,13 @@ def _epoch(
     keep = w.flatten(1).sum(1) > 0  # tiles with nothing to learn cost a forward pass for nothing
     x, y, w = x[keep], y[keep], w[keep]
     order = torch.from_numpy(rng.permutation(len(x)))
-    batches = list(order.split(p.batch_size))
-    if len(batches) > 1 and len(batches[-1]) < 2:  # batch norm needs two samples per batch
-        batches[-2] = torch.cat([batches[-2], batches.pop()])
+    batches = _batches(order, p.batch_size)
     total = 0.0
-    for idx in batches:
+    for i, idx in enumerate(batches):
         if len(idx) < 2:  # a single tile in the whole epoch: repeat it for batch norm
             idx = idx.repeat(2)
-        xb, yb, wb = (t[idx].to(device, non_blocking=True) for t in (x, y, w))
+        xb = x[idx].to(device, memory_format=torch.channels_last, non_blocking=True)
+        yb, wb = (t[idx].to(device, non_blocking=True) for t in (y, w))
         opt.zero_grad(set_to_none=True)
         with autocast(device, p.amp):
             logits = model(xb)
@@ -349,10 +366,22 @@ def _epoch(
         scaler.scale(loss).backward()
         scaler.step(opt)
         scaler.update()
-        total += float(loss.detach())
+        value = float(loss.detach())
+        total += value
+        progress((i + 1) / len(batches), f"batch {i + 1}/{len(batches)}: loss {value:.4f}")
     if p.precise_bn:
         recalibrate_batchnorm(model, x, p.batch_size, device, amp=p.amp)
     return total / max(len(batches), 1)
+
+
+def _batches(items: torch.Tensor, batch_size: int) -> list[torch.Tensor]:
+    """``items`` split into batches of ``batch_size``; a last batch of one joins the one before
+    (batch norm needs two samples per batch)."""
+    batches = list(items.split(batch_size))
+    if len(batches) > 1 and len(batches[-1]) < 2:
+        last = batches.pop()
+        batches[-1] = torch.cat([batches[-1], last])
+    return batches
 
 
 def recalibrate_batchnorm(
@@ -373,11 +402,8 @@ def recalibrate_batchnorm(
         m.reset_running_stats()
         m.momentum = None  # cumulative average over the batches below
     model.train()
-    chunks = list(tiles.split(batch_size))
-    if len(chunks) > 1 and len(chunks[-1]) < 2:
-        chunks[-2] = torch.cat([chunks[-2], chunks.pop()])
     with torch.no_grad(), autocast(device, amp):
-        for chunk in chunks:
-            model(chunk.to(device, non_blocking=True))
+        for chunk in _batches(tiles, batch_size):
+            model(chunk.to(device, memory_format=torch.channels_last, non_blocking=True))
     for m, momentum in zip(norms, momenta, strict=True):
         m.momentum = momentum

@@ -158,3 +158,66 @@ def test_precise_batchnorm_makes_eval_match_training_statistics() -> None:
     assert after < 0.1 * before, (float(after), float(before))
     bn = next(m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d))
     assert bn.momentum == 0.1  # restored
+
+
+def test_labelled_tiles_one_more_than_a_batch_train(schema: ClassSchema) -> None:
+    # 2 scans × 3 tiles with batch size 5: the last batch of one tile joins the first (M1)
+    train = [toy_scan("a", 0), toy_scan("b", 1)]
+    reports: list[EpochReport] = []
+    train_member(
+        "unet_tiny",
+        train,
+        [],
+        schema=schema,
+        stack="IRZ",
+        params=_params(epochs=1, batch_size=5),
+        on_epoch=reports.append,
+    )
+    assert len(reports) == 1 and np.isfinite(reports[0].train_loss)
+
+
+def test_batches_never_leave_a_single_sample() -> None:
+    from models.train import _batches
+
+    sizes = {n: [len(b) for b in _batches(torch.arange(n), 5)] for n in (1, 5, 6, 7, 11)}
+    assert sizes == {1: [1], 5: [5], 6: [6], 7: [5, 2], 11: [5, 6]}
+
+
+def test_progress_after_every_batch_and_a_raising_callback_stops_training(
+    schema: ClassSchema,
+) -> None:
+    calls: list[tuple[float, str]] = []
+
+    class Stop(Exception):
+        pass
+
+    def progress(fraction: float, message: str) -> None:
+        calls.append((fraction, message))
+        if len(calls) == 2:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train_member(
+            "unet_tiny",
+            [toy_scan("a", 0), toy_scan("b", 1)],
+            [],
+            schema=schema,
+            stack="IRZ",
+            params=_params(epochs=5, batch_size=2),
+            progress=progress,
+        )
+    # 6 tiles in batches of 2: the first two batches of epoch 1 are 1/15 and 2/15 of the run
+    assert [round(f * 15, 6) for f, _ in calls] == [1.0, 2.0]
+    assert calls[0][1].startswith("batch 1/3")
+
+
+def test_time_budget_stops_after_the_epoch_that_spends_it(schema: ClassSchema) -> None:
+    result = train_member(
+        "unet_tiny",
+        [toy_scan("a", 0)],
+        [toy_scan("c", 2)],
+        schema=schema,
+        stack="IRZ",
+        params=_params(epochs=20, patience=20, time_budget_s=1e-6),
+    )
+    assert len(result.history) == 1 and result.best_epoch == 1
