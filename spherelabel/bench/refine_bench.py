@@ -3,7 +3,10 @@
 Measured in one run on the same points:
 - the paper's back-projection (every point of a pixel gets the pixel's label) vs the
   occlusion-aware one; plain pykdtree k = 10 query + numpy vote (the team's anchor) vs our kNN
-  vote (k = 50, Morton-sorted, chunked); feature computation; Random-Forest training/prediction;
+  vote (k = 50, Morton-sorted, chunked); Stage 1's per-point features (computed once here, as
+  ``spherelabel project`` / ingest do, and reused: not part of the Stage 3 total); the forest's
+  feature table (Stage 1's columns + the coarse scale on voxel centroids); Random-Forest
+  training/prediction, and the forest's accuracy without the coarse scale (its gain);
 - per-point accuracy against the synthetic ground truth at each step, starting from the
   ground-truth mask and from a noisy mask (5 % of the valid pixels set to a neighbouring class
   along class boundaries, as a hurried annotator would);
@@ -22,9 +25,10 @@ from typing import Any
 import numpy as np
 
 from ..backproject import back_project, back_project_naive
+from ..features import FeatureParams, compute_features
 from ..maps import label_mask
 from ..projection import GridParams, project
-from ..refine import RefineParams, point_features, refine
+from ..refine import RefineParams, point_features, refine, rf_relabel
 from ..scan import UNLABELLED
 from .report import markdown_table, write_results
 
@@ -159,9 +163,21 @@ def run(
     noisy = noisy_mask(gt_mask, 0.05, seed)
     params = RefineParams()
     t0, c0 = time.perf_counter(), time.process_time()
-    feats = point_features(xyz, scan.intensity, params.feature_radii_m)
-    timings["features (2 radii)"] = time.perf_counter() - t0
-    cpu: dict[str, float] = {"features (2 radii)": time.process_time() - c0}
+    stage1 = compute_features(xyz, FeatureParams())
+    timings["stage1 features"] = time.perf_counter() - t0
+    cpu: dict[str, float] = {"stage1 features": time.process_time() - c0}
+    t0, c0 = time.perf_counter(), time.process_time()
+    feats = point_features(
+        xyz,
+        scan.intensity,
+        stage1,
+        coarse_radius_m=params.coarse_radius_m,
+        coarse_voxel_m=params.coarse_voxel_m,
+    )
+    timings["forest features"] = time.perf_counter() - t0
+    cpu["forest features"] = time.process_time() - c0
+    fine_cols = [i for i, name in enumerate(feats[1]) if "@" not in name]
+    fine_table = np.ascontiguousarray(feats[0][:, fine_cols])
     rss["after features"] = _peak_rss_mib()
 
     rows: list[list[object]] = []
@@ -177,10 +193,14 @@ def run(
         c0 = time.process_time()
         ref = refine(xyz, bp.labels, params, features=feats)
         cpu[f"kNN + RF, {name}"] = time.process_time() - c0
+        fine_only, _ = rf_relabel(
+            fine_table, bp.labels, ref.core, ref.suspect, ref.knn, params, {}, []
+        )
         accuracy[name] = {
             "naive_backprojection": _accuracy(naive, truth),
             "occlusion_aware": _accuracy(bp.labels, truth),
             "knn_vote": _accuracy(ref.knn, truth),
+            "knn_rf_stage1_scale_only": _accuracy(fine_only, truth),
             "knn_rf": _accuracy(ref.labels, truth),
         }
         phases[name] = {"naive_backprojection": naive_s, "backprojection": bp_s, **ref.timings}
@@ -192,6 +212,7 @@ def run(
                 f"{acc['naive_backprojection']:.4f}",
                 f"{acc['occlusion_aware']:.4f}",
                 f"{acc['knn_vote']:.4f}",
+                f"{acc['knn_rf_stage1_scale_only']:.4f}",
                 f"{acc['knn_rf']:.4f}",
                 f"{acc['knn_rf'] - acc['naive_backprojection']:+.4f}",
             ]
@@ -205,6 +226,7 @@ def run(
     stage3_s = (
         gt_phase["backprojection"]
         + gt_phase["knn"]
+        + timings["forest features"]
         + gt_phase.get("rf_train", 0.0)
         + gt_phase.get("rf_predict", 0.0)
     )
@@ -215,8 +237,8 @@ def run(
         "cpu_s": cpu,
         "load_average_1min_before": load_before,
         "phases_s": phases,
-        "stage3_s_without_features": stage3_s,
-        "stage3_s_with_features": stage3_s + timings["features (2 radii)"],
+        "stage3_s": stage3_s,
+        "stage3_s_with_stage1_features": stage3_s + timings["stage1 features"],
         "anchor_pykdtree_k10_vote_s": anchor_s,
         "knn50_vs_anchor_ratio": gt_phase["knn"] / anchor_s,
         "accuracy": accuracy,
@@ -236,12 +258,22 @@ def run(
             f"{gt_phase['knn']:.2f}",
             f"{gt_phase['knn'] / anchor_s:.2f}× anchor",
         ],
-        ["features, 2 radii", f"{timings['features (2 radii)']:.2f}", "shared by both masks"],
+        [
+            "Stage 1 features, r = 0.06 m (reused)",
+            f"{timings['stage1 features']:.2f}",
+            "computed by project/ingest; not in the total",
+        ],
+        [
+            f"forest features (+ r = {params.coarse_radius_m:g} m on "
+            f"{params.coarse_voxel_m:g} m voxels)",
+            f"{timings['forest features']:.2f}",
+            "shared by both masks",
+        ],
         ["RF train (≤20k/class)", f"{gt_phase.get('rf_train', 0.0):.2f}", ""],
         ["RF predict (suspects)", f"{gt_phase.get('rf_predict', 0.0):.2f}", ""],
         [
-            "Stage 3 total (bp + kNN + features + RF)",
-            f"{results['stage3_s_with_features']:.2f}",
+            "Stage 3 total (bp + kNN + forest features + RF)",
+            f"{stage3_s:.2f}",
             "goal ≤ 30 s",
         ],
         [
@@ -260,7 +292,15 @@ def run(
         markdown_table(["phase", "seconds", "note"], timing_rows)
         + "\n\nPer-point accuracy against the synthetic ground truth:\n\n"
         + markdown_table(
-            ["start", "paper's back-projection", "occlusion-aware", "+ kNN vote", "+ RF", "gain"],
+            [
+                "start",
+                "paper's back-projection",
+                "occlusion-aware",
+                "+ kNN vote",
+                "+ RF (Stage 1 scale only)",
+                "+ RF (+ coarse scale)",
+                "gain",
+            ],
             rows,
         )
     )
@@ -271,7 +311,9 @@ def run(
         f"{params.rf_confidence}, n_jobs {params.rf_n_jobs}). Load average before the run "
         f"{load_before:.1f} on {os.cpu_count()} cores (a shared machine: wall times inflate with "
         f"load; CPU seconds of kNN + RF: {cpu['kNN + RF, ground-truth mask']:.1f} from the GT "
-        f"mask, features {cpu['features (2 radii)']:.1f})."
+        f"mask, forest features {cpu['forest features']:.1f}, Stage 1 features "
+        f'{cpu["stage1 features"]:.1f}). "Stage 1 scale only" is the same forest trained '
+        "without the coarse-scale columns (the coarse scale's accuracy gain)."
     )
     write_results("refine", results, table, json_path=json_path, notes=notes)
     print(table)
