@@ -15,16 +15,17 @@ from spherelabel.errors import ConfigError
 CPU_MEMBERS = "unet_tiny,segformer_mitb0,deeplabv3p_mnv2"
 
 SIMULATE_EPILOG = """\
-CPU defaults (estimated 20 min on 2 idle cores; with two members instead of three it took 22 min
-on 2 cores shared with other jobs): 4 pool + 2 test synthetic mangrove scans on a 1°
-grid (135 x 360), members unet_tiny, segformer_mitb0, deeplabv3p_mnv2 on IRZ_N3_CAP, 400 seed
-pixels per scan, 3 rounds of 4000 pixels, 8 epochs from scratch then 3 per fine-tune.
+CPU defaults (about 20 min on 2 cores, docs/benchmarks.md): 4 pool + 2 test synthetic mangrove
+scans on a 1° grid (135 x 360), members unet_tiny, segformer_mitb0, deeplabv3p_mnv2 on
+IRZ_N3_CAP, 400 seed pixels per scan, 3 rounds of 4000 pixels, 8 epochs from scratch then 2 per
+fine-tune (reference 14 epochs); the strategies and data-efficiency sizes run in 2 processes of
+1 thread each (--workers 2: much faster than one process of 2 threads on a small CPU).
 Quick check: --step 2 --pool 2 --test 1 --rounds 1 --budget 500 --members unet_tiny,unet_tiny
 --epochs 2 --finetune-epochs 1.
 GPU (the paper's setting): --step 0.25 --pool 12 --test 4 --rounds 5 --budget 100000
 --seed-pixels 5000 --members unetpp_r34,deeplabv3p_effb3,segformer_mitb1 --epochs 40
 --finetune-epochs 10 --tiles 5 --buffer 32 --batch-size 5 --efficiency-sizes 2,4,8
---min-area 50 --device cuda.
+--min-area 50 --device cuda --workers 1 (several GPUs: one run per GPU, --device cuda:N).
 """
 
 ABLATE_EPILOG = """\
@@ -118,7 +119,7 @@ def register(subparsers: Any) -> None:
         "are the pool, the next --test the test set)",
     )
     s.add_argument("--stack", default="IRZ_N3_CAP")
-    s.add_argument("--finetune-epochs", type=int, default=3)
+    s.add_argument("--finetune-epochs", type=int, default=2)
     s.add_argument("--finetune-lr", type=float, help="default: --lr")
     s.add_argument(
         "--full-epochs",
@@ -144,6 +145,13 @@ def register(subparsers: Any) -> None:
         "--self-train",
         action="store_true",
         help="also learn from confident pseudo-labels between corrections",
+    )
+    s.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="processes for the independent jobs (default 2 on a CPU, 1 on a GPU); "
+        "--threads is split between them",
     )
     s.add_argument(
         "--keep-checkpoints",
@@ -258,6 +266,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         oracle=OracleParams(review=review),
         seed=args.seed,
         device=args.device,
+        workers=args.workers,
     )
     pool = test = schema = None
     if args.data is not None:

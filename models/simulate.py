@@ -18,19 +18,30 @@ Protocol (``run_simulation``):
 
 mIoU is without Void (Void is known from the density map and scores 1 trivially), over the test
 scans' pixels with a return. Training uses no validation scans (the best epoch by training loss).
+
+The work after round 0 is independent jobs (one per strategy, one per data-efficiency size) and
+round 0 is one job per member; with ``workers`` > 1 they run in that many spawned processes, each
+with ``threads // workers`` torch threads: on a small CPU box, two 1-thread processes finish the
+same work much sooner than one 2-thread process (small convolutions scale poorly over threads,
+and a second thread waits whenever another job preempts it). Results do not depend on
+``workers``: every job seeds its own generators.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import shutil
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from spherelabel.errors import ConfigError
@@ -40,10 +51,12 @@ from spherelabel.oracle import select as select_pixels
 from spherelabel.scan import UNLABELLED
 from spherelabel.schemas import ClassSchema, load_schema
 
+from .checkpoint import load_checkpoint
 from .dataset import ScanSample
 from .experiment import (
     Ensemble,
     LogFn,
+    member_file,
     member_list,
     predict_all,
     quiet,
@@ -53,13 +66,18 @@ from .experiment import (
 )
 from .infer import resolve_device
 from .tiling import TileParams
-from .train import TrainParams
+from .train import TrainParams, train_member
 
 CPU_MEMBERS: tuple[str, ...] = ("unet_tiny", "segformer_mitb0", "deeplabv3p_mnv2")
 
 
 class SimulateParams(BaseModel):
-    """Benchmark settings; the defaults run in well under 30 min on 2 CPU cores."""
+    """Benchmark settings; the defaults run in about 20 min on 2 CPU cores (docs/benchmarks.md).
+
+    A GPU runs the paper's scale (``spherelabel simulate --help`` lists the settings): 0.25° grid,
+    12 pool + 4 test scans, the paper's three members, 40 epochs, 5 rounds of 100 000 pixels,
+    ``workers=1``.
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -75,7 +93,7 @@ class SimulateParams(BaseModel):
     stack: str = "IRZ_N3_CAP"
     members: list[str] = Field(default_factory=lambda: list(CPU_MEMBERS))
     epochs: int = Field(default=8, ge=1, description="round-0 training from scratch")
-    finetune_epochs: int = Field(default=3, ge=1)
+    finetune_epochs: int = Field(default=2, ge=1)
     full_epochs: int | None = Field(default=None, ge=1, description="None: epochs + rounds·ft")
     lr: float = Field(default=3e-3, gt=0)
     finetune_lr: float | None = Field(default=None, gt=0, description="None: lr")
@@ -87,6 +105,9 @@ class SimulateParams(BaseModel):
     oracle: OracleParams = OracleParams()
     seed: int = 0
     device: str = "auto"
+    workers: int | None = Field(
+        default=None, ge=1, description="processes; None: 2 on a CPU (1 on a small box), 1 on a GPU"
+    )
 
     @field_validator("strategies")
     @classmethod
@@ -221,6 +242,183 @@ def run_simulation(
             shutil.rmtree(root, ignore_errors=True)
 
 
+def _workers(params: SimulateParams, device: torch.device) -> int:
+    if params.workers is not None:
+        return params.workers
+    return 1 if device.type != "cpu" else max(1, min(2, os.cpu_count() or 1))
+
+
+def _init_worker(threads: int) -> None:
+    torch.set_num_threads(threads)
+
+
+class _Jobs:
+    """Run ``fn(*args)`` jobs inline (one worker) or in spawned processes, results in order."""
+
+    def __init__(self, workers: int) -> None:
+        self.pool: ProcessPoolExecutor | None = None
+        if workers > 1:
+            threads = max(1, torch.get_num_threads() // workers)
+            self.pool = ProcessPoolExecutor(
+                workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_worker,
+                initargs=(threads,),
+            )
+
+    def map(self, jobs: Sequence[tuple[Callable[..., Any], tuple[Any, ...]]]) -> list[Any]:
+        if self.pool is None:
+            return [fn(*args) for fn, args in jobs]
+        futures: list[Future[Any]] = [self.pool.submit(fn, *args) for fn, args in jobs]
+        return [f.result() for f in futures]
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+
+
+def _stamp(log: LogFn, t_start: float, text: str) -> None:
+    # perf_counter is CLOCK_MONOTONIC on Linux: comparable across the worker processes
+    log(f"[{time.perf_counter() - t_start:6.0f} s] {text}")
+
+
+def _load(folder: Path, names: Sequence[str], device: torch.device, train_s: float) -> Ensemble:
+    files = [member_file(folder, i, n) for i, n in enumerate(names)]
+    return Ensemble([load_checkpoint(f, device=device) for f in files], files, train_s)
+
+
+def _member_job(
+    index: int,
+    name: str,
+    train: list[ScanSample],
+    schema: ClassSchema,
+    stack: str,
+    params: TrainParams,
+    out_dir: Path,
+) -> float:
+    """Round 0 of member ``index`` (seed + index, as ``train_ensemble``); returns seconds."""
+    t0 = time.perf_counter()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    train_member(
+        name,
+        train,
+        [],
+        schema=schema,
+        stack=stack,
+        params=params.model_copy(update={"seed": params.seed + index}),
+        out=member_file(out_dir, index, name),
+    )
+    return time.perf_counter() - t0
+
+
+def _strategy_job(
+    params: SimulateParams,
+    names: list[str],
+    strategy: str,
+    pool_samples: list[ScanSample],
+    test_samples: list[ScanSample],
+    seeded: list[PoolScan],
+    schema: ClassSchema,
+    root: Path,
+    start: dict[str, Any],
+    log: LogFn,
+    t_start: float,
+) -> dict[str, Any]:
+    """The rounds of one strategy from the shared round-0 checkpoints; returns its curve."""
+    device = resolve_device(params.device)
+    tune = params.train_params(epochs=params.finetune_epochs, lr=params.finetune_lr)
+    pool = [replace(p, labels=p.labels.copy()) for p in seeded]
+    prev_dir = root / "round0"
+    ensemble = _load(prev_dir, names, device, 0.0)
+    curve = [start]
+    srng = np.random.default_rng([params.seed, STRATEGIES.index(strategy)])
+    for r in range(1, params.rounds + 1):
+        stats, _ = predict_all(ensemble, pool_samples, device=device)
+        picks = select_pixels(strategy, pool, stats, params.budget, params=params.oracle, rng=srng)
+        done = [
+            annotate(p, m, st.pseudo_label) for p, m, st in zip(pool, picks, stats, strict=True)
+        ]
+        out_dir = root / strategy / f"round{r}"
+        train = _training_set(pool_samples, pool, stats if params.self_train else None)
+        ensemble = train_ensemble(
+            names,
+            train,
+            [],
+            schema=schema,
+            stack=params.stack,
+            params=tune,
+            out_dir=out_dir,
+            init_dir=prev_dir,
+        )
+        if prev_dir != root / "round0":
+            shutil.rmtree(prev_dir, ignore_errors=True)
+        prev_dir = out_dir
+        test_stats, _ = predict_all(ensemble, test_samples, device=device)
+        scores = score_predictions(test_stats, test_samples, schema)
+        point = _point(r, pool, sum(d.corrected for d in done), scores, ensemble.train_s)
+        point["round_pixels"] = sum(d.annotated for d in done)
+        curve.append(point)
+        _stamp(
+            log,
+            t_start,
+            f"{strategy} round {r}: +{point['round_pixels']} pixels "
+            f"({point['corrected']} corrected), mIoU {point['miou_no_void']:.4f}",
+        )
+    return {"curve": curve}
+
+
+_EFFICIENCY_KEYS = (
+    "miou_no_void",
+    "miou",
+    "oacc",
+    "macc",
+    "macc_no_void",
+    "auprc_mi",
+    "auprc_entropy",
+    "mean_mi",
+)
+
+
+def _efficiency_job(
+    params: SimulateParams,
+    names: list[str],
+    n: int,
+    pool_samples: list[ScanSample],
+    test_samples: list[ScanSample],
+    schema: ClassSchema,
+    root: Path,
+    log: LogFn,
+    t_start: float,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Train from scratch on the first ``n`` fully labelled pool scans; (row, full scores)."""
+    device = resolve_device(params.device)
+    full = train_ensemble(
+        names,
+        pool_samples[:n],
+        [],
+        schema=schema,
+        stack=params.stack,
+        params=params.train_params(epochs=params.reference_epochs),
+        out_dir=root / f"full{n}",
+    )
+    full_stats, infer_s = predict_all(full, test_samples, device=device)
+    scores = score_predictions(full_stats, test_samples, schema)
+    pixels = sum(
+        np.count_nonzero(~s.void & (s.labels != UNLABELLED))
+        for s in pool_samples[:n]
+        if s.labels is not None
+    )
+    row = {
+        "scans": n,
+        "pixels": int(pixels),
+        **{k: scores.get(k) for k in _EFFICIENCY_KEYS},
+        "train_s": full.train_s,
+    }
+    shutil.rmtree(root / f"full{n}", ignore_errors=True)
+    _stamp(log, t_start, f"{n} fully labelled scan(s): mIoU {row['miou_no_void']:.4f}")
+    return row, {"iou": scores.get("iou"), "infer_s_per_scan": infer_s}
+
+
 def _run(
     params: SimulateParams,
     names: list[str],
@@ -228,126 +426,79 @@ def _run(
     test_samples: list[ScanSample],
     schema: ClassSchema,
     root: Path,
-    device: Any,
+    device: torch.device,
     log: LogFn,
     t_start: float,
 ) -> dict[str, Any]:
-    def stamp(text: str) -> None:
-        log(f"[{time.perf_counter() - t_start:6.0f} s] {text}")
-
     rng = np.random.default_rng(params.seed)
     seeded = _pool(pool_samples, schema)
     for p in seeded:
         seed_scan(p, params.seed_pixels, side=params.seed_block, rng=rng)
     pool_pixels = sum(int(np.count_nonzero(p.annotatable())) + p.labelled_pixels for p in seeded)
-    first = params.train_params(epochs=params.epochs)
-    tune = params.train_params(epochs=params.finetune_epochs, lr=params.finetune_lr)
-
-    stamp(f"round 0: training {', '.join(names)} on {len(seeded)} seeded scans")
-    base = train_ensemble(
-        names,
-        _training_set(pool_samples, seeded, None),
-        [],
-        schema=schema,
-        stack=params.stack,
-        params=first,
-        out_dir=root / "round0",
-    )
-    base_stats, _ = predict_all(base, test_samples, device=device)
-    start = _point(0, seeded, 0, score_predictions(base_stats, test_samples, schema), base.train_s)
-    stamp(f"round 0: mIoU {start['miou_no_void']:.4f} at {start['pixels']} pixels")
-
-    strategies: dict[str, Any] = {}
-    for strategy in params.strategies:
-        pool = [replace(p, labels=p.labels.copy()) for p in seeded]
-        ensemble: Ensemble = base
-        prev_dir = root / "round0"
-        curve = [start]
-        srng = np.random.default_rng([params.seed, STRATEGIES.index(strategy)])
-        for r in range(1, params.rounds + 1):
-            stats, _ = predict_all(ensemble, pool_samples, device=device)
-            picks = select_pixels(
-                strategy, pool, stats, params.budget, params=params.oracle, rng=srng
-            )
-            done = [
-                annotate(p, m, st.pseudo_label) for p, m, st in zip(pool, picks, stats, strict=True)
-            ]
-            out_dir = root / strategy / f"round{r}"
-            train = _training_set(pool_samples, pool, stats if params.self_train else None)
-            ensemble = train_ensemble(
-                names,
-                train,
-                [],
-                schema=schema,
-                stack=params.stack,
-                params=tune,
-                out_dir=out_dir,
-                init_dir=prev_dir,
-            )
-            if prev_dir != root / "round0":
-                shutil.rmtree(prev_dir, ignore_errors=True)
-            prev_dir = out_dir
-            test_stats, _ = predict_all(ensemble, test_samples, device=device)
-            scores = score_predictions(test_stats, test_samples, schema)
-            point = _point(r, pool, sum(d.corrected for d in done), scores, ensemble.train_s)
-            point["round_pixels"] = sum(d.annotated for d in done)
-            curve.append(point)
-            stamp(
-                f"{strategy} round {r}: +{point['round_pixels']} pixels "
-                f"({point['corrected']} corrected), mIoU {point['miou_no_void']:.4f}"
-            )
-        strategies[strategy] = {"curve": curve}
-
-    stamp(f"reference: {len(pool_samples)} fully labelled scans, {params.reference_epochs} epochs")
-    efficiency = []
-    sizes = sorted({n for n in params.efficiency_sizes if 0 < n < len(pool_samples)})
-    reference: dict[str, Any] = {}
-    for n in [*sizes, len(pool_samples)]:
-        full = train_ensemble(
-            names,
-            pool_samples[:n],
-            [],
-            schema=schema,
-            stack=params.stack,
-            params=params.train_params(epochs=params.reference_epochs),
-            out_dir=root / f"full{n}",
+    workers = _workers(params, device)
+    jobs = _Jobs(workers)
+    try:
+        _stamp(
+            log,
+            t_start,
+            f"round 0: training {', '.join(names)} on {len(seeded)} seeded scans "
+            f"({workers} process(es))",
         )
-        full_stats, infer_s = predict_all(full, test_samples, device=device)
-        scores = score_predictions(full_stats, test_samples, schema)
-        row = {
-            "scans": n,
-            "pixels": int(
-                sum(
-                    np.count_nonzero(~s.void & (s.labels != UNLABELLED))
-                    for s in pool_samples[:n]
-                    if s.labels is not None
+        first = params.train_params(epochs=params.epochs)
+        seed_set = _training_set(pool_samples, seeded, None)
+        t0 = time.perf_counter()
+        jobs.map(
+            [
+                (_member_job, (i, n, seed_set, schema, params.stack, first, root / "round0"))
+                for i, n in enumerate(names)
+            ]
+        )
+        base = _load(root / "round0", names, device, time.perf_counter() - t0)
+        base_stats, _ = predict_all(base, test_samples, device=device)
+        scores0 = score_predictions(base_stats, test_samples, schema)
+        start = _point(0, seeded, 0, scores0, base.train_s)
+        _stamp(
+            log, t_start, f"round 0: mIoU {start['miou_no_void']:.4f} at {start['pixels']} pixels"
+        )
+
+        sizes = sorted({n for n in params.efficiency_sizes if 0 < n < len(pool_samples)})
+        sizes.append(len(pool_samples))
+        common = (pool_samples, test_samples)
+        # the longest jobs first: the full-pool reference, then the strategies, then the rest
+        order: list[tuple[Callable[..., Any], tuple[Any, ...]]] = [
+            (_efficiency_job, (params, names, sizes[-1], *common, schema, root, log, t_start)),
+            *[
+                (
+                    _strategy_job,
+                    (params, names, st, *common, seeded, schema, root, start, log, t_start),
                 )
-            ),
-            **{
-                k: scores.get(k)
-                for k in (
-                    "miou_no_void",
-                    "miou",
-                    "oacc",
-                    "macc",
-                    "macc_no_void",
-                    "auprc_mi",
-                    "auprc_entropy",
-                    "mean_mi",
-                )
-            },
-            "train_s": full.train_s,
-        }
-        efficiency.append(row)
-        stamp(f"{n} fully labelled scan(s): mIoU {row['miou_no_void']:.4f}")
-        shutil.rmtree(root / f"full{n}", ignore_errors=True)
-        if n == len(pool_samples):
-            reference = {**row, "iou": scores.get("iou"), "infer_s_per_scan": infer_s}
+                for st in params.strategies
+            ],
+            *[
+                (_efficiency_job, (params, names, n, *common, schema, root, log, t_start))
+                for n in reversed(sizes[:-1])
+            ],
+        ]
+        _stamp(
+            log,
+            t_start,
+            f"{len(params.strategies)} strategies and {len(sizes)} data-efficiency sizes "
+            f"(reference: {len(pool_samples)} full scans, {params.reference_epochs} epochs)",
+        )
+        done = jobs.map(order)
+    finally:
+        jobs.close()
+    n_st = len(params.strategies)
+    strategies = dict(zip(params.strategies, done[1 : 1 + n_st], strict=True))
+    reference_row, reference_extra = done[0]
+    efficiency = [row for row, _ in reversed(done[1 + n_st :])] + [reference_row]
+    reference = {**reference_row, **reference_extra}
     target = params.target * float(reference["miou_no_void"] or 0.0)
     for result in strategies.values():
         result["pixels_to_target"] = pixels_to_reach(result["curve"], target)
     return {
         "params": params.model_dump(),
+        "workers": workers,
         "classes": schema.names,
         "pool": [s.name for s in pool_samples],
         "test": [s.name for s in test_samples],
