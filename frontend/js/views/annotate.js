@@ -21,6 +21,7 @@ import { Effort } from "../annotate/effort.js";
 import { Minimap } from "../annotate/minimap.js";
 import { showConflict, offerDraft } from "../annotate/panels.js";
 import { attachCanvas } from "../annotate/canvas.js";
+import { mountGuideline } from "../annotate/guideline.js";
 
 /** @typedef {"pseudo"|"mi"|"entropy"|"labels"|"error"|"diff"} OverlayId */
 /** @type {Array<{id: OverlayId, label: string, key: string, opacity: number, visible: boolean, live?: boolean}>} */
@@ -96,6 +97,8 @@ export async function mount(root, { id, query }) {
   });
   const reviewId = query.get("review");
   const reviewBox = h("section", { class: "panel-box", hidden: !reviewId });
+  const guidelineBox = h("details", { class: "panel-box guideline" });
+  mountGuideline(guidelineBox, project.id, user).catch((e) => toast(`Guideline: ${errorText(e)}`, "error"));
 
   root.append(h("div", { class: "annotate" },
     h("div", { class: "toolbar", role: "toolbar", "aria-label": "Tools" },
@@ -109,7 +112,7 @@ export async function mount(root, { id, query }) {
     h("div", { class: "palette", role: "radiogroup", "aria-label": "Classes" }, ...classButtons),
     h("div", { class: "workspace" }, stage,
       h("aside", { class: "side" },
-        minimapCanvas, conflictPanel, draftPanel, reviewBox,
+        minimapCanvas, conflictPanel, draftPanel, reviewBox, guidelineBox,
         h("section", { class: "panel-box" }, h("h3", {}, "Under the cursor"), readout),
         h("section", { class: "panel-box" }, h("h3", {}, "Layers"),
           h("label", {}, "Base ", baseSelect),
