@@ -26,6 +26,7 @@ from .routes import (
     auth,
     events,
     export,
+    focus,
     health,
     jobs,
     labels,
@@ -52,6 +53,7 @@ ROUTERS = [
     jobs.router,
     models.router,
     export.router,
+    focus.router,
 ]
 
 DESCRIPTION = """
