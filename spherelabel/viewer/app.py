@@ -3,7 +3,10 @@
 GUI (viser's side panel): scan, colour layer, point size, display budget (large clouds are
 subsampled with a fixed seed; the count shown is in the "Shown" text), cloud on/off, class
 visibility toggles (they filter by the shown label layer, else by the current labels), and the
-virtual sphere (on/off, angular step, radius).
+virtual sphere (on/off, angular step, radius). Slow layers (the back-projected and the refined
+labels: Stage 3 takes seconds on a large scan) are computed in a background thread, one at a time;
+the "Layer status" text says which is computing, and the cloud is redrawn when it is ready, so the
+GUI stays responsive meanwhile.
 
 2D↔3D linking for the server: ``highlight_region`` draws the points of a pixel mask or pixel box in
 a highlight colour; a click in the scene picks the displayed point nearest to the click ray and
@@ -16,7 +19,10 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -136,6 +142,9 @@ class ViewerApp:
         self.highlight: Any = None
         self.sphere: Any = None
         self.last_pick: Pick | None = None
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-layer")
+        self._pending: dict[tuple[int, str], Future[None]] = {}
+        self._failed: dict[tuple[int, str], str] = {}
         self.server.scene.set_up_direction("+z")
         gui: Any = self.server.gui  # handles typed Any: viser's value setters confuse mypy
         self.scan_dd = gui.add_dropdown("Scan", names, initial_value=scan or names[0])
@@ -146,6 +155,7 @@ class ViewerApp:
         self.budget = gui.add_number("Max points", initial_value=max_points, min=1000, step=1000)
         self.show_cloud = gui.add_checkbox("Show cloud", True)
         self.status = gui.add_text("Shown", initial_value="", disabled=True)
+        self.layer_status = gui.add_text("Layer status", initial_value="", disabled=True)
         self.picked = gui.add_text("Picked pixel", initial_value="", disabled=True)
         with gui.add_folder("Virtual sphere"):
             self.sphere_on = gui.add_checkbox("Show sphere", False)
@@ -218,13 +228,60 @@ class ViewerApp:
                 self._on(box, self.refresh)
                 self.class_boxes[cls.id] = box
 
+    # --- background layers -----------------------------------------------------------------
+    def layer_ready(self, layer: str) -> bool:
+        """True when ``layer`` of the shown scan can be drawn now; otherwise its computation is
+        queued on the background thread (once) and the cloud is redrawn when it is done."""
+        view = self.view
+        assert view is not None
+        if view.is_ready(layer):
+            return True
+        key = (id(view), layer)
+        if key not in self._pending and key not in self._failed:
+            self.layer_status.value = f"{layer}: computing in the background…"
+            self._pending[key] = self._executor.submit(self._compute, view, layer)
+        return False
+
+    def _compute(self, view: ViewerScan, layer: str) -> None:
+        """Background thread: compute a slow layer, then redraw if it is still what is shown."""
+        key, t0 = (id(view), layer), time.perf_counter()
+        try:
+            view.compute(layer)
+        except Exception as exc:  # shown in the GUI; the viewer keeps running
+            with self._lock:
+                self._failed[key] = str(exc)
+                self._pending.pop(key, None)
+                self.layer_status.value = f"{layer}: failed ({exc})"
+            return
+        with self._lock:
+            self._pending.pop(key, None)
+            self.layer_status.value = f"{layer}: ready ({time.perf_counter() - t0:.1f} s)"
+            if self.view is view:
+                self.refresh()
+
+    def wait_layers(self, timeout: float | None = None) -> bool:
+        """Block until no layer is computing (tests, scripts); False on timeout."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            with self._lock:
+                pending = list(self._pending.values())
+            if not pending:
+                return True
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return False
+            wait_futures(pending, timeout=left)
+
     def _filter_labels(self) -> np.ndarray | None:
-        assert self.view is not None
+        view = self.view
+        assert view is not None
         layer = self.layer_dd.value
-        if self.view.is_label_layer(layer):
-            return self.view.labels(layer)
-        name = next((n for n in LABEL_PREFERENCE if self.view.is_label_layer(n)), None)
-        return None if name is None else self.view.labels(name)
+        if view.is_label_layer(layer):
+            return view.labels(layer) if self.layer_ready(layer) else None
+        name = next(
+            (n for n in LABEL_PREFERENCE if view.is_label_layer(n) and view.is_ready(n)), None
+        )
+        return None if name is None else view.labels(name)
 
     def visible_mask(self) -> np.ndarray:
         """(N,) bool points whose class is ticked (unlabelled points always show)."""
@@ -242,15 +299,15 @@ class ViewerApp:
         with self._lock:
             view = self.view
             assert view is not None
-            self.status.value = f"computing {self.layer_dd.value}…"  # refined labels take a while
             visible = self.visible_mask()
             order = self._order[visible[self._order]]
             budget = max(int(self.budget.value), 1)
             self.shown = np.sort(order[:budget])
             layer = self.layer_dd.value
+            ready = layer in view.layer_names and self.layer_ready(layer)
             colors = (
                 view.point_colors(layer)[self.shown]
-                if layer in view.layer_names
+                if ready
                 else np.full((len(self.shown), 3), 200, np.uint8)
             )
             self.cloud = self.server.scene.add_point_cloud(
@@ -263,7 +320,8 @@ class ViewerApp:
             )
             n, v = len(view.xyz), int(visible.sum())
             sub = f" (subsampled from {v:,} visible)" if len(self.shown) < v else ""
-            self.status.value = f"{len(self.shown):,} of {n:,} points{sub}"
+            wait = "" if ready or layer not in view.layer_names else f"; {layer} computing…"
+            self.status.value = f"{len(self.shown):,} of {n:,} points{sub}{wait}"
             self.refresh_sphere()
 
     def _set_point_size(self) -> None:
@@ -279,10 +337,16 @@ class ViewerApp:
         with self._lock:
             view = self.view
             assert view is not None
-            if not self.sphere_on.value or self.layer_dd.value not in view.layer_names:
+            layer = self.layer_dd.value
+            if not self.sphere_on.value or layer not in view.layer_names:
                 if self.sphere is not None:
                     self.sphere.visible = False
                 self.sphere_info.value = ""
+                return
+            if not self.layer_ready(layer):  # redrawn when the layer is ready
+                if self.sphere is not None:
+                    self.sphere.visible = False
+                self.sphere_info.value = f"waiting for {layer}…"
                 return
             params = SphereParams(
                 step_deg=float(self.sphere_step.value),
@@ -380,4 +444,5 @@ class ViewerApp:
         self.pick(event.ray_origin, event.ray_direction)
 
     def close(self) -> None:
+        self._executor.shutdown(wait=False, cancel_futures=True)
         self.server.stop()

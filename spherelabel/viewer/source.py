@@ -46,6 +46,8 @@ class ViewerScan:
         schema: the class schema of the label layers.
         pixel_layers: name -> callable giving an (H, W, 3) uint8 image.
         label_layers: name -> callable giving (N,) uint8 per-point labels (255 = none).
+        background: layers slow to compute (back-projection, Stage 3): the viewer computes
+            them in a background thread, never in a GUI callback.
     """
 
     name: str
@@ -56,6 +58,7 @@ class ViewerScan:
     schema: ClassSchema
     pixel_layers: dict[str, Callable[[], np.ndarray]] = field(default_factory=dict)
     label_layers: dict[str, Callable[[], np.ndarray]] = field(default_factory=dict)
+    background: set[str] = field(default_factory=set)
     _cache: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
@@ -69,6 +72,14 @@ class ViewerScan:
 
     def is_label_layer(self, name: str) -> bool:
         return name in self.label_layers
+
+    def is_ready(self, name: str) -> bool:
+        """True when layer ``name`` is computed (or cheap enough to compute on the spot)."""
+        return name in self._cache or name not in self.background
+
+    def compute(self, name: str) -> None:
+        """Compute and cache layer ``name`` (what the viewer's background thread calls)."""
+        self._get(name)
 
     def _get(self, name: str) -> np.ndarray:
         if name not in self._cache:
@@ -175,6 +186,7 @@ class FolderSource:
                     refine_params=RefineParams(void_id=cloud.schema.void),
                 ).labels
             )
+        view.background = {"current labels", "refined labels", "pseudo-label"}
         pred = cloud.folder if self.predictions_dir is None else self.predictions_dir / name
         if (pred / PSEUDO_PNG).is_file():
             pseudo = pred / PSEUDO_PNG

@@ -120,6 +120,43 @@ def test_memory_source_scene_gui_and_linking(server: Any) -> None:
     assert app.pick((0.0, 0.0, 100.0), (0.0, 0.0, 1.0)) is None  # pointing away from everything
 
 
+def test_slow_layers_compute_in_the_background(server: Any) -> None:
+    """A slow label layer (Stage 3) never runs in a GUI callback: the GUI answers meanwhile."""
+    import threading
+
+    mem = MemorySource(5_000)
+    release = threading.Event()
+    started = threading.Event()
+
+    class SlowSource(MemorySource):
+        def load(self, name: str) -> ViewerScan:
+            view = MemorySource.load(mem, name)
+
+            def refined() -> np.ndarray:
+                started.set()
+                assert release.wait(30)
+                return np.full(len(mem.xyz), 5, np.uint8)
+
+            view.label_layers["refined labels"] = refined
+            view.background = {"refined labels"}
+            return view
+
+    app = ViewerApp(SlowSource(5_000), server=server, max_points=10_000)
+    app.layer_dd.value = "refined labels"  # returns at once: the layer is queued
+    assert started.wait(10)
+    assert "refined labels computing" in app.status.value
+    assert app.layer_status.value == "refined labels: computing in the background…"
+    assert np.all(app.cloud.colors == 200)  # neutral grey until ready
+    app.point_size.value = 0.07  # the GUI is not blocked
+    assert app.cloud.point_size == pytest.approx(0.07)
+    assert not app.wait_layers(0.2)
+    release.set()
+    assert app.wait_layers(30)
+    assert app.layer_status.value.startswith("refined labels: ready")
+    palette = load_schema("mangrove3d").palette()
+    assert np.all(app.cloud.colors == palette[5]) and "computing" not in app.status.value
+
+
 def test_region_wraps_around_the_azimuth_and_ray_picking() -> None:
     pixel = np.array([[1, 0], [1, 179], [1, 90], [-1, -1]], np.int32)
     assert region_points(pixel, bbox=(0, 170, 5, 10)).tolist() == [0, 1]
@@ -142,12 +179,15 @@ def test_folder_source_layers_and_preselected_scan(server: Any, tmp_path: Path) 
     layers = app.layer_dd.options
     assert {"ground truth", "current labels", "refined labels", "IRZ", "N3"} <= set(layers)
     assert app.layer_dd.value == "current labels"
+    assert app.wait_layers(120)
     truth = app.view.labels("ground truth")
     current = app.view.labels("current labels")
     assert np.mean(current == truth) > 0.9
     app.scan_dd.value = "plot0"  # switching scans from the GUI
     assert app.view.name == "plot0" and len(app.cloud.points) == min(5000, len(app.view.xyz))
     app.layer_dd.value = "refined labels"
+    assert app.wait_layers(300), app.layer_status.value
+    assert app.layer_status.value.startswith("refined labels: ready")
     refined = app.view.labels("refined labels")
     palette = app.view.schema.palette()
     assert np.array_equal(app.cloud.colors, palette[refined[app.shown]])
