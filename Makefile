@@ -1,6 +1,7 @@
 # The README's commands. Every target sets itself up first, so a clean clone needs nothing by hand.
 PY := .venv/bin/python
 PYTEST_ARGS ?=
+DEMO_ARGS ?=
 
 .PHONY: setup test demo bench lint fast
 
@@ -14,7 +15,7 @@ fast: setup
 	$(PY) -m pytest -m "not slow and not e2e" $(PYTEST_ARGS)
 
 demo: setup
-	.venv/bin/spherelabel demo
+	.venv/bin/spherelabel demo $(DEMO_ARGS)
 
 bench: setup
 	.venv/bin/spherelabel bench all --json docs/bench/latest.json

@@ -1,10 +1,19 @@
-"""``spherelabel demo``: the main job end to end on synthetic mangrove scans.
+"""``spherelabel demo``: the whole job on synthetic mangrove scans, then the app, in one command.
 
-Each step writes into the demo folder and is skipped when its output already exists, so a second run
-reuses everything and is up in seconds. Steps run in order: synthesise scans (ground truth
-included), project them (features, maps, previews), then start the API server, a worker and the 3D
-viewer, register the scans in a demo project (the worker ingests them) and print the URLs and the
-login. Ctrl+C stops every process it started.
+Steps, each skipped when its result already exists (so a second run is up in seconds):
+
+1. synthesise the mangrove scans (per-point ground truth) into ``DIR/scans``, and add the real
+   Riegl scan of ``../shared/data`` when it is there (no labels);
+2. start the API server and a worker (one torch thread per job slot) on ``DIR/app``;
+3. create the demo project with its annotation guideline and import the scans: the worker
+   ingests them (projection, features, feature maps);
+4. replace each synthetic scan's imported ground truth by *seed labels* (a few patches per
+   class): the ground truth stays the ``ground_truth`` layer and the evaluation reference;
+5. queue the first train job (the demo-size ensemble, members trained by the worker), whose join
+   promotes the version and predicts every scan, which builds the review queue;
+6. link the viewer's folders to the stored artefacts, start the 3D viewer, print URLs and login.
+
+Ctrl+C (or SIGTERM) stops every process it started.
 """
 
 from __future__ import annotations
@@ -12,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -23,20 +33,40 @@ from spherelabel.progress import cli_bar
 
 DEFAULT_SCANS = 12
 DEMO_USER, DEMO_PASSWORD = "demo", "spherelabel-demo"
+REAL_SCAN = Path(__file__).resolve().parents[1].parent / "shared/data/tls"
+REAL_SCAN_FILE = "rtls_riegl_vz400i_single_scan.laz"
 
 
 def register(subparsers: Any) -> None:
+    from .demo_steps import DemoSettings
+
+    d = DemoSettings()
     p = subparsers.add_parser(
         "demo",
-        help="run the main job on synthetic mangrove scans (reuses what exists)",
+        help="the whole job on synthetic mangrove scans, then the app (reuses what exists)",
         description=__doc__.splitlines()[0],
     )
     p.add_argument("--dir", type=Path, default=Path("data/demo"), help="demo folder (data/demo)")
     p.add_argument("--scans", type=int, default=DEFAULT_SCANS, help="synthetic scans (12)")
     p.add_argument("--seed", type=int, default=0, help="first synthetic seed")
+    p.add_argument("--step", type=float, default=d.step_deg, help="grid step in degrees (0.5)")
+    p.add_argument("--epochs", type=int, default=d.epochs, help=f"training epochs ({d.epochs})")
+    p.add_argument(
+        "--members", default=",".join(d.members), help="ensemble members (the demo-size three)"
+    )
+    p.add_argument(
+        "--real",
+        type=Path,
+        default=REAL_SCAN / REAL_SCAN_FILE,
+        metavar="FILE",
+        help="a real scan added when the file exists (the shared Riegl scan)",
+    )
+    p.add_argument("--no-real", action="store_true", help="synthetic scans only")
     p.add_argument("--port", type=int, default=8000, help="API server port (8000)")
     p.add_argument("--viewer-port", type=int, default=8080, help="3D viewer port (8080)")
-    p.add_argument("--no-serve", action="store_true", help="stop after projecting the scans")
+    p.add_argument(
+        "--no-serve", action="store_true", help="stop every process after the pipeline (tests)"
+    )
     p.set_defaults(func=run)
 
 
@@ -59,32 +89,6 @@ def _synthesise(folder: Path, n: int, seed: int) -> list[Path]:
     return paths
 
 
-def _project(scans: list[Path], folder: Path) -> list[Path]:
-    """Project every scan at the default 0.25° grid with every stack; done folders are kept."""
-    from spherelabel.cli.project import project_one
-    from spherelabel.features import FeatureParams
-    from spherelabel.io import read_scan
-    from spherelabel.maps import MapParams
-    from spherelabel.progress import scaled
-    from spherelabel.projection import GridParams
-    from spherelabel.stacks import ALL_STACKS, resolve_all
-
-    out = []
-    with cli_bar("project scans", enabled=sys.stderr.isatty()) as bar:
-        for k, path in enumerate(scans):
-            target = folder / path.stem
-            if not (target / "manifest.json").exists():
-                project_one(
-                    read_scan(path), target, grid=GridParams(), fparams=FeatureParams(),
-                    mparams=MapParams(), stacks=resolve_all(list(ALL_STACKS)), checksum=None,
-                    schema=None, previews=True,
-                    progress=scaled(bar, k / len(scans), (k + 1) / len(scans)),
-                )  # fmt: skip
-            out.append(target)
-            bar((k + 1) / len(scans), path.stem)
-    return out
-
-
 def _cli(*argv: str) -> list[str]:
     return [sys.executable, "-m", "spherelabel.cli.main", *argv]
 
@@ -97,48 +101,68 @@ def _start(argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[
     )
 
 
-def _register(base: str, scans: list[Path]) -> int:
-    """Log in, create the demo project once, register every scan of the import folder once."""
-    import httpx
-
-    with httpx.Client(base_url=base, timeout=30) as client:
-        for _ in range(120):
-            try:
-                if client.get("/health").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            time.sleep(0.5)
-        token = client.post("/auth/login", data={"username": DEMO_USER, "password": DEMO_PASSWORD})
-        token.raise_for_status()
-        client.headers["Authorization"] = f"Bearer {token.json()['access_token']}"
-        projects = {p["name"]: p["id"] for p in client.get("/projects").json()}
-        if "demo" not in projects:
-            made = client.post("/projects", json={"name": "demo", "schema_name": "mangrove3d"})
-            made.raise_for_status()
-            projects["demo"] = made.json()["id"]
-        pid = projects["demo"]
-        known = {s["name"] for s in client.get(f"/projects/{pid}/scans").json()}
-        for path in scans:
-            if path.stem not in known:
-                reply = client.post(f"/projects/{pid}/scans/import", json={"path": path.name})
-                reply.raise_for_status()
-        return int(pid)
+def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
 
 
 def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt  # SIGTERM stops the services like Ctrl+C does
 
 
-def _serve(root: Path, scans: list[Path], args: argparse.Namespace) -> int:
-    """Run server, worker and viewer until Ctrl+C; register the scans in the demo project."""
+class _Clock:
+    """Wall time of each step, printed as it ends and kept for demo.json."""
+
+    def __init__(self) -> None:
+        self.t0 = self.last = time.perf_counter()
+        self.steps: dict[str, float] = {}
+
+    def done(self, step: str, note: str = "") -> None:
+        now = time.perf_counter()
+        self.steps[step] = round(now - self.last, 1)
+        self.last = now
+        print(f"demo: {step}: {self.steps[step]} s{'; ' + note if note else ''}", flush=True)
+
+    @property
+    def total(self) -> float:
+        return round(time.perf_counter() - self.t0, 1)
+
+
+def run(args: argparse.Namespace) -> int:
+    from spherelabel.errors import ConfigError
+
+    from .demo_steps import DemoSettings
+
+    if args.scans < 1:
+        raise ConfigError(f"--scans must be at least 1, got {args.scans}")
+    if args.epochs < 1:
+        raise ConfigError(f"--epochs must be at least 1, got {args.epochs}")
+    members = tuple(m for m in args.members.split(",") if m)
+    settings = DemoSettings(step_deg=args.step, epochs=args.epochs, members=members)
     signal.signal(signal.SIGTERM, _interrupt)
+    clock = _Clock()
+    root: Path = args.dir
+    scans_dir = root / "scans"
+    files = _synthesise(scans_dir, args.scans, args.seed)
+    if not args.no_real and args.real.is_file():
+        target = scans_dir / args.real.name
+        if not target.exists():
+            shutil.copyfile(args.real, target)  # the import folder holds what it serves
+        files.append(target)
+    clock.done("scans", f"{len(files)} in {scans_dir}")
     app = root / "app"
     app.mkdir(parents=True, exist_ok=True)
     env = {
         **os.environ,
         "SPHERELABEL_DATA_DIR": str(app.resolve()),
-        "SPHERELABEL_IMPORT_DIR": str((root / "scans").resolve()),
+        "SPHERELABEL_IMPORT_DIR": str(scans_dir.resolve()),
     }
     subprocess.run(_cli("db", "upgrade"), env=env, check=True, capture_output=True)
     # "already exists" on a second run is fine: the account is the same
@@ -146,55 +170,89 @@ def _serve(root: Path, scans: list[Path], args: argparse.Namespace) -> int:
         _cli("users", "add", DEMO_USER, "--role", "admin", "--password", DEMO_PASSWORD),
         env=env, capture_output=True,
     )  # fmt: skip
+    slots = str(max(2, min(len(settings.members), 4)))
     procs = [
         _start(_cli("serve", "--port", str(args.port)), env, app / "server.log"),
-        _start(_cli("worker", "--concurrency", "1"), env, app / "worker.log"),
-        _start(
-            _cli("viewer", "--data", str(root / "projected"), "--port", str(args.viewer_port)),
-            env,
-            app / "viewer.log",
-        ),  # fmt: skip
+        _start(_cli("worker", "--concurrency", slots, "--threads", "1"), env, app / "worker.log"),
     ]
     try:
-        pid = _register(f"http://127.0.0.1:{args.port}/api/v1", scans)
-        print(f"demo: app     http://127.0.0.1:{args.port}/  (login {DEMO_USER} / {DEMO_PASSWORD})")
-        print(f"demo: project {pid} 'demo': the worker ingests {len(scans)} scans (see Jobs)")
-        print(f"demo: viewer  http://127.0.0.1:{args.viewer_port}/")
-        print(f"demo: API     http://127.0.0.1:{args.port}/docs ; logs in {app}; Ctrl+C stops all")
-        while all(p.poll() is None for p in procs):
-            time.sleep(1)
-        print("demo: a service stopped; see its log in " + str(app), file=sys.stderr)
-        return 1
+        return _pipeline(args, settings, root, files, env, procs, clock)
     except KeyboardInterrupt:
         return 0
     finally:
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+        _stop(procs)
 
 
-def run(args: argparse.Namespace) -> int:
-    from spherelabel.errors import ConfigError
+def _pipeline(
+    args: argparse.Namespace,
+    settings: Any,
+    root: Path,
+    files: list[Path],
+    env: dict[str, str],
+    procs: list[subprocess.Popen[bytes]],
+    clock: _Clock,
+) -> int:
+    from spherelabel.schemas import load_schema
 
-    if args.scans < 1:
-        raise ConfigError(f"--scans must be at least 1, got {args.scans}")
-    t0 = time.perf_counter()
-    root: Path = args.dir
-    scans = _synthesise(root / "scans", args.scans, args.seed)
-    projected = _project(scans, root / "projected")
-    summary = {
-        "scans": [str(p) for p in scans],
-        "projected": [str(p) for p in projected],
-        "seconds": round(time.perf_counter() - t0, 1),
-    }
-    (root / "demo.json").write_text(json.dumps(summary, indent=2))
-    print(
-        f"demo: {len(projected)} projected scans in {root / 'projected'} ({summary['seconds']} s)"
-    )
-    print(f"demo: previews in {projected[0] / 'previews'}")
-    return 0 if args.no_serve else _serve(root, scans, args)
+    from .demo_guideline import GUIDELINE
+    from .demo_steps import DemoClient
+    from .demo_viewer import build_viewer_folders
+
+    app = root / "app"
+    base = f"http://127.0.0.1:{args.port}"
+    client = DemoClient(f"{base}/api/v1", DEMO_USER, DEMO_PASSWORD)
+    try:
+        clock.done("server and worker up")
+        pid = client.ensure_project(settings, GUIDELINE)
+        client.import_scans(pid, files)
+        scans = client.wait_ingest(pid)
+        clock.done("ingest (projection, features, maps)", f"{len(scans)} scans")
+        seeded = client.seed(scans, settings, load_schema("mangrove3d").void or 0)
+        clock.done("seed labels", f"{seeded} scan(s) seeded now")
+        version = client.train(pid, settings)
+        clock.done(
+            "train + predict + review queue",
+            f"model version {version['version']}, val mIoU {version['metrics'].get('val_miou')}",
+        )
+        items = client.review_count(pid)
+        viewer = build_viewer_folders(client, app, root / "scans", root / "viewer", scans)
+        procs.append(
+            _start(
+                _cli(
+                    "viewer", "--data", str(viewer / "data"), "--masks", str(viewer / "masks"),
+                    "--predictions", str(viewer / "predictions"), "--port", str(args.viewer_port),
+                ),
+                env,
+                app / "viewer.log",
+            )
+        )  # fmt: skip
+        clock.done("viewer folders")
+        summary = {
+            "project_id": pid,
+            "scans": [s["name"] for s in scans],
+            "model_version": version["version"],
+            "review_items_open": items,
+            "steps_s": clock.steps,
+            "total_s": clock.total,
+            "settings": {
+                "step_deg": settings.step_deg,
+                "members": list(settings.members),
+                "stack": settings.train_stack,
+                "epochs": settings.epochs,
+            },
+        }
+        (root / "demo.json").write_text(json.dumps(summary, indent=2))
+    finally:
+        client.close()
+    print(f"demo: ready in {clock.total} s: {len(scans)} scans, model version "
+          f"{version['version']}, {items} open review items")  # fmt: skip
+    print(f"demo: app     {base}/  (login {DEMO_USER} / {DEMO_PASSWORD})")
+    print(f"demo: review  {base}/#/review/{pid}  (project {pid} 'demo')")
+    print(f"demo: viewer  http://127.0.0.1:{args.viewer_port}/")
+    print(f"demo: API     {base}/docs ; logs in {app}; Ctrl+C stops all", flush=True)
+    if args.no_serve:
+        return 0
+    while all(p.poll() is None for p in procs):
+        time.sleep(1)
+    print("demo: a service stopped; see its log in " + str(app), file=sys.stderr)
+    return 1

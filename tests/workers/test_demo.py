@@ -1,0 +1,90 @@
+"""``spherelabel demo`` end to end on a tiny setting (2 scans, 1° grid, two tiny members): scans ->
+ingest -> seeds -> train -> predict -> review queue through a real server and worker; then a
+second run that reuses everything."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sqlalchemy as sa
+
+from server.db import LabelSource, LabelVersion, ModelVersion, Prediction, ReviewItem, Scan
+from server.db.session import Database
+from server.services import labels as labels_service
+from server.settings import Settings
+from server.storage import Storage
+from spherelabel.scan import UNLABELLED
+
+pytestmark = pytest.mark.slow
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _demo(root: Path) -> dict:
+    argv = [
+        sys.executable, "-m", "spherelabel.cli.main", "demo", "--dir", str(root),
+        "--scans", "2", "--step", "1.0", "--epochs", "1", "--members", "unet_tiny,unet_tiny",
+        "--no-real", "--no-serve", "--port", str(_free_port()),
+        "--viewer-port", str(_free_port()),
+    ]  # fmt: skip
+    env = {**os.environ, "SPHERELABEL_WORKER_REVIEW__MIN_AREA": "4", "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "login demo / spherelabel-demo" in done.stdout
+    return dict(json.loads((root / "demo.json").read_text()))
+
+
+def test_demo_pipeline_end_to_end_then_reuse(tmp_path: Path) -> None:
+    root = tmp_path / "demo"
+    first = _demo(root)
+    assert first["model_version"] == 1 and first["review_items_open"] > 0
+
+    settings = Settings(data_dir=root / "app")
+    db, storage = Database.from_settings(settings), Storage(settings.data_dir)
+    try:
+        with db.session_factory() as session:
+            scans = list(session.scalars(sa.select(Scan)))
+            assert len(scans) == 2
+            versions = list(session.scalars(sa.select(ModelVersion)))
+            assert [v.status.value for v in versions] == ["active"]
+            preds = session.scalars(sa.select(Prediction.scan_id)).all()
+            assert sorted(preds) == sorted(s.id for s in scans)
+            assert session.scalar(sa.select(sa.func.count()).select_from(ReviewItem)) > 0
+            for scan in scans:
+                head = labels_service.head(session, scan)
+                assert head is not None and head.source is LabelSource.seed
+                seed = labels_service.load_mask(storage, head)
+                truth_row = session.scalar(
+                    sa.select(LabelVersion).where(
+                        LabelVersion.scan_id == scan.id,
+                        LabelVersion.source == LabelSource.imported,
+                    )
+                )
+                assert truth_row is not None
+                truth = labels_service.load_mask(storage, truth_row)
+                seeded = (seed != UNLABELLED) & (truth != 0)
+                # sparse seeds that agree with the ground truth, not the ground truth itself
+                assert 0 < seeded.sum() < 0.2 * np.count_nonzero(truth != 0)
+                assert np.array_equal(seed[seeded], truth[seeded])
+    finally:
+        db.dispose()
+    viewer = root / "viewer"
+    assert sorted(p.name for p in (viewer / "data").iterdir()) == sorted(first["scans"])
+    assert (viewer / "predictions" / first["scans"][0] / "mutual_info.npy").is_file()
+
+    second = _demo(root)  # reuses every step: no new seeds, no new training
+    assert second["model_version"] == 1
+    steps = second["steps_s"]
+    work = sum(v for k, v in steps.items() if k != "server and worker up")
+    assert work < 30, steps

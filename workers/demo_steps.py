@@ -1,0 +1,264 @@
+"""The demo's steps through the REST API, each skipped when its result already exists.
+
+``DemoClient`` logs in as the demo user and drives the running server and worker exactly as a
+batch user would: create the project (with its annotation guideline), import the scans (the worker
+ingests them: projection, features, maps), replace each synthetic scan's imported ground truth
+by seed labels, queue the first train job (members on the worker; its join promotes the version
+and queues the predict job that builds the review queue) and follow every job with a progress
+bar. A second run finds the project, the scans, the seeds and the model version and does nothing.
+"""
+
+from __future__ import annotations
+
+import io
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+from spherelabel.errors import SphereLabelError
+from spherelabel.progress import cli_bar
+
+from .demo_seeds import seed_mask, seeded_pixels
+
+FINISHED = {"succeeded", "failed", "cancelled"}
+POLL_S = 0.5
+
+
+class DemoError(SphereLabelError):
+    """A demo step failed (a job failed, the server refused a request)."""
+
+
+@dataclass(frozen=True)
+class DemoSettings:
+    """What the demo builds: the project's grid and stacks and the first training's recipe.
+
+    The defaults fit the first run into about 10 minutes on 2 CPU cores: a 0.5° grid (270 × 720
+    pixels), the three demo-size members on the IRZ stack for a few epochs, one torch thread each.
+    """
+
+    project: str = "demo"
+    step_deg: float = 0.5
+    stacks: tuple[str, ...] = ("IRZ_raw", "IRZ", "N3", "CAP", "IRZ_N3_CAP")
+    members: tuple[str, ...] = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
+    train_stack: str = "IRZ"
+    epochs: int = 3
+    seed_patches: int = 4
+    seed_side: int = 9
+
+
+def _bar_enabled() -> bool:
+    return sys.stderr.isatty()
+
+
+class DemoClient:
+    """The API at ``base`` (…/api/v1) as the demo user."""
+
+    def __init__(self, base: str, user: str, password: str, *, wait_s: float = 120.0) -> None:
+        self.http = httpx.Client(base_url=base, timeout=60)
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                if self.http.get("/health").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                raise DemoError(f"the server at {base} did not come up in {wait_s:.0f} s")
+            time.sleep(0.3)
+        reply = self.http.post("/auth/login", data={"username": user, "password": password})
+        self._check(reply, "log in")
+        self.http.headers["Authorization"] = f"Bearer {reply.json()['access_token']}"
+
+    def close(self) -> None:
+        self.http.close()
+
+    @staticmethod
+    def _check(reply: httpx.Response, what: str) -> None:
+        if reply.is_error:
+            raise DemoError(f"could not {what}: HTTP {reply.status_code} {reply.text[:300]}")
+
+    def get(self, path: str, **params: Any) -> Any:
+        reply = self.http.get(path, params=params)
+        self._check(reply, f"GET {path}")
+        return reply.json()
+
+    def post(self, path: str, body: dict[str, Any]) -> Any:
+        reply = self.http.post(path, json=body)
+        self._check(reply, f"POST {path}")
+        return reply.json()
+
+    def array(self, path: str) -> np.ndarray:
+        reply = self.http.get(path)
+        self._check(reply, f"GET {path}")
+        return np.load(io.BytesIO(reply.content), allow_pickle=False)
+
+    # -- project and scans ----------------------------------------------------------------------
+    def ensure_project(self, settings: DemoSettings, guideline: str) -> int:
+        """The demo project's id (created once; its guideline set when the server has the route)."""
+        projects = {p["name"]: p["id"] for p in self.get("/projects")}
+        if settings.project in projects:
+            return int(projects[settings.project])
+        made = self.post(
+            "/projects",
+            {
+                "name": settings.project,
+                "description": "SphereLabel demo: synthetic mangrove scans",
+                "schema_name": "mangrove3d",
+                "grid": {"step_v_deg": settings.step_deg, "step_h_deg": settings.step_deg},
+                "stacks": list(settings.stacks),
+            },
+        )
+        pid = int(made["id"])
+        reply = self.http.put(f"/projects/{pid}/guideline", json={"markdown": guideline})
+        if reply.status_code not in (404, 405):  # an older server without guidelines: skip
+            self._check(reply, "set the guideline")
+        return pid
+
+    def import_scans(self, pid: int, files: list[Path]) -> None:
+        """Register every file of the import folder that is not a scan of the project yet."""
+        known = {s["name"] for s in self.get(f"/projects/{pid}/scans")}
+        for path in files:
+            if path.stem not in known:
+                self.post(f"/projects/{pid}/scans/import", {"path": path.name, "name": path.stem})
+
+    def scans(self, pid: int) -> list[dict[str, Any]]:
+        return list(self.get(f"/projects/{pid}/scans"))
+
+    # -- jobs -----------------------------------------------------------------------------------
+    def follow(self, desc: str, jobs: Callable[[], list[dict[str, Any]]]) -> list[dict[str, Any]]:
+        """Poll ``jobs()`` until all are finished, with a bar of their mean progress."""
+        with cli_bar(desc, enabled=_bar_enabled()) as bar:
+            while True:
+                rows = jobs()
+                if rows:
+                    done = sum(1.0 if j["status"] in FINISHED else j["progress"] for j in rows)
+                    running = [j for j in rows if j["status"] == "running"]
+                    note = running[0]["message"] if running else rows[0]["message"]
+                    bar(done / len(rows), f"{len(rows)} job(s): {note}"[:60])
+                    if all(j["status"] in FINISHED for j in rows):
+                        break
+                time.sleep(POLL_S)
+        failed = [j for j in rows if j["status"] != "succeeded"]
+        if failed:
+            j = failed[0]
+            raise DemoError(f"{j['type']} job {j['id']} {j['status']}: {j['message']}")
+        return rows
+
+    def wait_ingest(self, pid: int) -> list[dict[str, Any]]:
+        """Wait for the ingest of every scan; the project's scans, all ready."""
+        self.follow(
+            "ingest scans (features, maps)",
+            lambda: [j for j in self.get("/jobs", project_id=pid, type="ingest", limit=1000)],
+        )
+        scans = self.scans(pid)
+        bad = [s for s in scans if s["status"] != "ready"]
+        if bad:
+            raise DemoError(f"scan {bad[0]['name']} is {bad[0]['status']}: {bad[0].get('error')}")
+        return scans
+
+    # -- labels ---------------------------------------------------------------------------------
+    def seed(self, scans: list[dict[str, Any]], settings: DemoSettings, void_id: int) -> int:
+        """Save seed labels over every scan whose current labels are its imported ground truth.
+
+        Returns the number of scans seeded now (0 on a second run).
+        """
+        todo = []
+        for s in scans:
+            versions = self.get(f"/scans/{s['id']}/labels/versions", limit=1)
+            if versions and versions[0]["source"] == "import":
+                todo.append((s, versions[0]["version"]))
+        with cli_bar("seed labels", enabled=_bar_enabled()) as bar:
+            for k, (s, head) in enumerate(todo):
+                base = f"/scans/{s['id']}/layers"
+                truth = self.array(f"{base}/ground_truth.npy").astype(np.uint8)
+                void = self.array(f"{base}/density.npy") == 0
+                mask = seed_mask(
+                    truth, void, void_id=void_id, name=s["name"],
+                    patches=settings.seed_patches, side=settings.seed_side,
+                )  # fmt: skip
+                png = io.BytesIO()
+                _write_png(mask, png)
+                reply = self.http.put(
+                    f"/scans/{s['id']}/labels",
+                    headers={"If-Match": f'"{head}"'},
+                    files={"mask": ("seed.png", png.getvalue(), "image/png")},
+                    data={
+                        "source": "seed",
+                        "message": f"demo seed: {seeded_pixels(mask, void)} pixels "
+                        f"({settings.seed_patches} patches per class)",
+                    },
+                )
+                self._check(reply, f"save the seed labels of {s['name']}")
+                bar((k + 1) / len(todo), s["name"])
+        return len(todo)
+
+    # -- the ensemble ---------------------------------------------------------------------------
+    def train(self, pid: int, settings: DemoSettings) -> dict[str, Any]:
+        """The first model version: queue a train job unless one exists; follow it and the
+        predict job its join queues. Returns the active model version."""
+        active = [m for m in self.get(f"/projects/{pid}/models") if m["status"] == "active"]
+        trains = self.get("/jobs", project_id=pid, type="train", limit=1000)
+        parents = [j for j in trains if "parent_job_id" not in j["payload"]]
+        live = [j for j in parents if j["status"] not in FINISHED]
+        if not active and not live:
+            job = self.post(
+                "/jobs",
+                {
+                    "type": "train",
+                    "payload": {
+                        "project_id": pid,
+                        "members": len(settings.members),
+                        "epochs": settings.epochs,
+                        "options": {
+                            "member_names": list(settings.members),
+                            "stack": settings.train_stack,
+                            "promote": "always",
+                            "refresh": True,
+                        },
+                    },
+                },
+            )
+            live = [job]
+        if live:
+            parent_id = int(live[0]["id"])
+
+            def family() -> list[dict[str, Any]]:
+                rows = self.get("/jobs", project_id=pid, type="train", limit=1000)
+                return [
+                    j
+                    for j in rows
+                    if j["id"] == parent_id or j["payload"].get("parent_job_id") == parent_id
+                ]
+
+            self.follow(f"train {len(settings.members)} members ({settings.epochs} epochs)", family)
+            parent = self.get(f"/jobs/{parent_id}")
+            predict_id = parent["result"].get("predict_job_id")
+            if predict_id is not None:
+                self.follow("predict + review queue", lambda: [self.get(f"/jobs/{predict_id}")])
+        self._finish_predictions(pid)
+        active = [m for m in self.get(f"/projects/{pid}/models") if m["status"] == "active"]
+        if not active:
+            raise DemoError("training ended without an active model version")
+        return dict(active[0])
+
+    def _finish_predictions(self, pid: int) -> None:
+        """Wait for predict jobs still running (a first run interrupted after training)."""
+        rows = self.get("/jobs", project_id=pid, type="predict", limit=1000)
+        if any(j["status"] not in FINISHED for j in rows):
+            ids = [j["id"] for j in rows if j["status"] not in FINISHED]
+            self.follow("predict + review queue", lambda: [self.get(f"/jobs/{i}") for i in ids])
+
+    def review_count(self, pid: int) -> int:
+        return len(self.get("/review", project_id=pid, status="open", limit=1000))
+
+
+def _write_png(mask: np.ndarray, out: io.BytesIO) -> None:
+    from PIL import Image
+
+    Image.fromarray(mask, mode="L").save(out, format="PNG")
