@@ -26,6 +26,20 @@ def register(subparsers: Any) -> None:
     v.add_argument("--host", default="127.0.0.1")
     v.add_argument("--port", type=int, default=8080)
     v.add_argument("--max-points", type=int, default=500_000, metavar="N", help="display budget")
+    v.add_argument(
+        "--server",
+        metavar="URL",
+        help="link with the annotate page through this server's focus channel (e.g. "
+        "http://127.0.0.1:8000): canvas regions are highlighted, picked points centre the canvas",
+    )
+    v.add_argument(
+        "--project", type=int, metavar="ID", help="with --server: the project whose scans these are"
+    )
+    v.add_argument(
+        "--token",
+        metavar="TOKEN",
+        help="with --server: bearer token (default: the SPHERELABEL_TOKEN environment variable)",
+    )
     v.set_defaults(func=run_viewer)
 
     e = subparsers.add_parser(
@@ -102,12 +116,34 @@ def run_viewer(args: argparse.Namespace) -> int:
     app = ViewerApp(
         source, host=args.host, port=args.port, scan=args.scan, max_points=args.max_points
     )
+    link = _focus_link(app, args) if args.server else None
     print(f"viewer on http://{args.host}:{app.server.get_port()} (Ctrl-C to stop)")
     try:
         while True:
             time.sleep(1.0)
     finally:
+        if link is not None:
+            link.stop()
         app.close()
+
+
+def _focus_link(app: Any, args: argparse.Namespace) -> Any:
+    import os
+
+    from ..viewer.link import FocusError, FocusLink, project_scan_ids
+
+    token = args.token or os.environ.get("SPHERELABEL_TOKEN")
+    if not token or args.project is None:
+        app.close()
+        raise ConfigError("--server needs --project and a token (--token or SPHERELABEL_TOKEN)")
+    try:
+        ids = project_scan_ids(args.server, token, args.project)
+    except FocusError as exc:
+        app.close()
+        raise ConfigError(f"cannot list the project's scans: {exc}") from None
+    linked = sorted(set(ids) & set(app.source.scans()))
+    print(f"linked to {args.server}: {len(linked)} scan(s) of project {args.project}")
+    return FocusLink(app, args.server, token, {n: ids[n] for n in linked}).start()
 
 
 def register_bench(bench_subparsers: Any) -> None:
