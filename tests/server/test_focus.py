@@ -17,8 +17,8 @@ from .conftest import Account, new_project, upload
 
 def a_scan(client: TestClient, curator: Account, path: Path) -> int:
     project = new_project(client, curator)
-    (scan,) = upload(client, curator, int(project["id"]), path)  # type: ignore[arg-type]
-    return int(scan["id"])  # type: ignore[call-overload]
+    (scan,) = upload(client, curator, int(str(project["id"])), path)
+    return int(str(scan["id"]))
 
 
 def test_region_and_pixel_focus_round_trip(

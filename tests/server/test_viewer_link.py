@@ -82,8 +82,8 @@ def test_viewer_follows_canvas_regions_and_posts_picks(
     live_url: str,
 ) -> None:
     project = new_project(client, curator)
-    (scan,) = upload(client, curator, int(project["id"]), synthetic_ply)  # type: ignore[arg-type]
-    sid, name = int(scan["id"]), str(scan["name"])  # type: ignore[call-overload]
+    (scan,) = upload(client, curator, int(str(project["id"])), synthetic_ply)
+    sid, name = int(str(scan["id"])), str(scan["name"])
     source = NamedSource(name)
     srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     app = ViewerApp(source, server=srv, max_points=50_000)
