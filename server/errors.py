@@ -108,41 +108,37 @@ PROBLEM_RESPONSES: Responses = {
 }
 
 
-def install_handlers(app: FastAPI) -> None:
-    @app.exception_handler(ApiError)
-    async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
-        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
-        return JSONResponse(exc.body(), status_code=exc.status, headers=headers)
-
-    @app.exception_handler(SphereLabelError)
-    async def _core_error(request: Request, exc: SphereLabelError) -> JSONResponse:
+def _as_problem(exc: Exception) -> tuple[int, dict[str, Any], dict[str, str] | None]:
+    """(status, Problem body, headers) of every error the API answers itself."""
+    if isinstance(exc, ApiError):
+        return exc.status, exc.body(), {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+    if isinstance(exc, SphereLabelError):
         status, code = _core_status(exc)
-        return JSONResponse({"detail": str(exc), "code": code}, status_code=status)
-
-    @app.exception_handler(DataError)
-    async def _data_error(request: Request, exc: DataError) -> JSONResponse:
+        return status, {"detail": str(exc), "code": code}, None
+    if isinstance(exc, DataError):
         # a value the database refused (out of range, too long) that validation let through
         first = str(exc.orig).splitlines()[0] if exc.orig else "invalid value"
-        return JSONResponse(
-            {"detail": f"the database refused a value: {first}", "code": "out_of_range"},
-            status_code=422,
-        )
-
-    @app.exception_handler(OverflowError)
-    async def _overflow(request: Request, exc: OverflowError) -> JSONResponse:
+        detail = f"the database refused a value: {first}"
+        return 422, {"detail": detail, "code": "out_of_range"}, None
+    if isinstance(exc, OverflowError):
         # safety net: a number from the request too large to convert (bounds should catch it)
-        return JSONResponse(
-            {"detail": f"a number in the request is out of range: {exc}", "code": "out_of_range"},
-            status_code=422,
-        )
-
-    @app.exception_handler(StarletteHTTPException)
-    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        detail = f"a number in the request is out of range: {exc}"
+        return 422, {"detail": detail, "code": "out_of_range"}, None
+    if isinstance(exc, StarletteHTTPException):
         code = {404: "not_found", 405: "method_not_allowed", 413: "too_large"}.get(
             exc.status_code, "http_error"
         )
-        return JSONResponse(
-            {"detail": str(exc.detail), "code": code},
-            status_code=exc.status_code,
-            headers=getattr(exc, "headers", None),
-        )
+        body = {"detail": str(exc.detail), "code": code}
+        return exc.status_code, body, getattr(exc, "headers", None)
+    raise TypeError(f"no Problem for {type(exc).__name__}")  # only the kinds installed below
+
+
+async def _problem_response(request: Request, exc: Exception) -> JSONResponse:
+    status, body, headers = _as_problem(exc)
+    return JSONResponse(body, status_code=status, headers=headers)
+
+
+def install_handlers(app: FastAPI) -> None:
+    """Answer the API's, the core's and the database's errors as a JSON Problem."""
+    for kind in (ApiError, SphereLabelError, DataError, OverflowError, StarletteHTTPException):
+        app.add_exception_handler(kind, _problem_response)

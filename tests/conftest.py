@@ -1,9 +1,13 @@
-"""Shared fixtures: the real data folder, service availability (PostgreSQL, Redis)."""
+"""Shared fixtures: the real data folder, service availability (PostgreSQL, Redis), scratch
+databases on either backend."""
 
 from __future__ import annotations
 
 import os
+import secrets
 import socket
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -11,6 +15,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 REQUIRE_SERVICES = os.environ.get("SPHERELABEL_REQUIRE_SERVICES") == "1"
+PG_ADMIN_URL = "postgresql://postgres@127.0.0.1:5432/test"
 
 
 def shared_file(relative: str) -> Path:
@@ -36,6 +41,29 @@ def need_service(name: str, port: int) -> None:
     if REQUIRE_SERVICES:
         pytest.fail(f"{name} at 127.0.0.1:{port} does not answer (required on CI)")
     pytest.skip(f"{name} at 127.0.0.1:{port} does not answer")
+
+
+@contextmanager
+def fresh_database(kind: str, folder: Path, *, prefix: str = "sl_test") -> Iterator[str]:
+    """The SQLAlchemy URL of a new, empty database: ``kind`` "sqlite" is a file in ``folder``,
+    "postgresql" a uniquely named ``<prefix>_<hex>`` database on 127.0.0.1:5432 (skipped when it
+    does not answer, except on CI), dropped afterwards."""
+    if kind == "sqlite":
+        yield f"sqlite:///{folder / 'test.db'}"
+        return
+    if kind != "postgresql":
+        raise ValueError(f"unknown database kind {kind!r}")
+    need_service("PostgreSQL", 5432)
+    import psycopg
+
+    name = f"{prefix}_{secrets.token_hex(6)}"
+    with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    try:
+        yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
+    finally:
+        with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
 
 @pytest.fixture(scope="session")

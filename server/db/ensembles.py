@@ -30,6 +30,14 @@ class ModelVersion(Base):
             sqlite_where=sa.text("status = 'active'"),
             postgresql_where=sa.text("status = 'active'"),
         ),
+        # one version per train job: registering twice (a retried join) finds the first
+        sa.Index(
+            "uq_model_versions_job_id",
+            "job_id",
+            unique=True,
+            sqlite_where=sa.text("job_id IS NOT NULL"),
+            postgresql_where=sa.text("job_id IS NOT NULL"),
+        ),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)

@@ -50,8 +50,13 @@ class Job(Base):
     project_id: Mapped[int | None] = mapped_column(
         sa.ForeignKey("projects.id", ondelete="CASCADE"), index=True
     )
+    # SET NULL: deleting a scan keeps its job history (unfinished jobs are failed first)
     scan_id: Mapped[int | None] = mapped_column(
-        sa.ForeignKey("scans.id", ondelete="CASCADE"), index=True
+        sa.ForeignKey("scans.id", ondelete="SET NULL"), index=True
+    )
+    # the train job an ensemble member's job belongs to (None for every other job)
+    parent_id: Mapped[int | None] = mapped_column(
+        sa.ForeignKey("jobs.id", ondelete="SET NULL"), index=True
     )
     created_by_id: Mapped[int | None] = mapped_column(
         sa.ForeignKey("users.id", ondelete="SET NULL")

@@ -29,6 +29,8 @@ class Project(Base):
     grid: Mapped[dict[str, Any]]  # GridParams
     features: Mapped[dict[str, Any]]  # FeatureParams
     maps: Mapped[dict[str, Any]]  # MapParams / stack names
+    guideline: Mapped[str | None] = mapped_column(sa.Text)  # annotation guideline (Markdown)
+    guideline_updated_at: Mapped[datetime | None]
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     created_by_id: Mapped[int | None] = mapped_column(
         sa.ForeignKey("users.id", ondelete="SET NULL")

@@ -8,6 +8,7 @@ timeout instead of failing when a read snapshot would have to be upgraded.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -15,21 +16,25 @@ from typing import Any, cast
 import sqlalchemy as sa
 from sqlalchemy import event
 from sqlalchemy.engine import URL, Engine, make_url
+from sqlalchemy.exc import DisconnectionError
 from sqlalchemy.orm import Session, sessionmaker
 
 from ..settings import Settings
 
 _BEGIN_OPTION = "spherelabel_sqlite_begin"
+PING_AFTER_IDLE_S = 10.0
 
 
 def create_db_engine(url: str | URL, *, busy_timeout_s: float = 30.0, **kwargs: Any) -> Engine:
     """An engine for ``url``; SQLite gets WAL, foreign keys, a busy timeout and explicit BEGIN."""
     url = make_url(url)
     if url.get_backend_name() != "sqlite":
-        kwargs.setdefault("pool_pre_ping", True)
         kwargs.setdefault("pool_size", 10)
         kwargs.setdefault("max_overflow", 20)
-        return sa.create_engine(url, **kwargs)
+        engine = sa.create_engine(url, **kwargs)
+        if not kwargs.get("pool_pre_ping"):
+            _ping_when_idle(engine)
+        return engine
     if url.database and url.database != ":memory:":
         Path(url.database).parent.mkdir(parents=True, exist_ok=True)
     kwargs.setdefault("connect_args", {"timeout": busy_timeout_s, "check_same_thread": False})
@@ -50,6 +55,32 @@ def create_db_engine(url: str | URL, *, busy_timeout_s: float = 30.0, **kwargs: 
         conn.exec_driver_sql(f"BEGIN {conn.get_execution_options().get(_BEGIN_OPTION, '')}")
 
     return engine
+
+
+def _ping_when_idle(engine: Engine) -> None:
+    """Check a pooled connection before use only if it sat idle for PING_AFTER_IDLE_S.
+
+    ``pool_pre_ping`` would cost a round trip per checkout (two per request: the auth read
+    ends its transaction); a connection in steady use does not need it, and one the server
+    dropped while idle is replaced here instead of failing a request.
+    """
+
+    @event.listens_for(engine, "checkin")
+    def _checkin(_dbapi_conn: Any, record: Any) -> None:
+        record.info["idle_since"] = time.monotonic()
+
+    @event.listens_for(engine, "checkout")
+    def _checkout(dbapi_conn: Any, record: Any, _proxy: Any) -> None:
+        since = record.info.get("idle_since")
+        if since is None or time.monotonic() - since < PING_AFTER_IDLE_S:
+            return
+        try:
+            cur = dbapi_conn.cursor()
+            cur.execute("SELECT 1")
+            cur.close()
+            dbapi_conn.rollback()
+        except Exception as exc:  # the driver's own error type: any failure means a dead link
+            raise DisconnectionError("stale pooled connection") from exc
 
 
 def rows_affected(result: sa.Result[Any]) -> int:

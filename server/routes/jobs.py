@@ -4,10 +4,11 @@ progress as Server-Sent Events."""
 from __future__ import annotations
 
 import asyncio
+import mimetypes
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, status
+from fastapi import APIRouter, Depends, Path, Query, Response, status
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from starlette.concurrency import run_in_threadpool
 
@@ -18,12 +19,14 @@ from ..deps import (
     DatabaseDep,
     SessionDep,
     SettingsDep,
+    StorageDep,
     StreamUser,
 )
-from ..errors import PROBLEM_RESPONSES, Problem, Responses
+from ..errors import PROBLEM_RESPONSES, NotFound, Problem, Responses
 from ..schemas.ids import MAX_ID
 from ..schemas.jobs import JobCreate, JobDetail, JobRead
 from ..services import jobs as service
+from .caching import file_response
 from .params import PathId
 
 router = APIRouter(prefix="/jobs", tags=["jobs"], responses=PROBLEM_RESPONSES)
@@ -36,9 +39,13 @@ NOT_FOUND: Responses = {404: {"model": Problem, "description": "unknown job (or 
     status_code=status.HTTP_201_CREATED,
     responses={**NOT_FOUND, 409: {"model": Problem}},
 )
-def create_job(body: JobCreate, user: CuratorUser, session: SessionDep) -> JobRead:
-    """Queue a job; workers pick it up from the jobs table. Ingest jobs come with uploads."""
-    return JobRead.model_validate(service.submit_job(session, body=body, user=user))
+def create_job(
+    body: JobCreate, user: CuratorUser, session: SessionDep, settings: SettingsDep
+) -> JobRead:
+    """Queue a job (a row, then the queue). Ingest jobs come with uploads. A train job's
+    ``options`` are checked here (TrainOptions): a bad key or value is a 422."""
+    job = service.submit_job(session, body=body, user=user, settings=settings)
+    return JobRead.model_validate(job)
 
 
 @router.get("", response_model=list[JobRead])
@@ -77,6 +84,30 @@ def get_job(job_id: PathId, user: AnnotatorUser, session: SessionDep) -> JobDeta
 def cancel_job(job_id: PathId, user: CuratorUser, session: SessionDep) -> JobRead:
     """Cancel a queued job now, or ask a running one to stop; 409 if it has finished."""
     return JobRead.model_validate(service.cancel_job(session, job_id=job_id))
+
+
+@router.get(
+    "/{job_id}/files/{name}",
+    response_class=Response,
+    responses={
+        200: {"content": {"application/octet-stream": {}}, "description": "the file"},
+        **NOT_FOUND,
+    },
+)
+def job_file(
+    job_id: PathId,
+    name: Annotated[str, Path(max_length=255, description="a name in result.files")],
+    user: CuratorUser,
+    session: SessionDep,
+    storage: StorageDep,
+) -> Response:
+    """Download a file an export job wrote (``result.files[].name``) as an attachment."""
+    sha, _ = service.job_file(session, job_id=job_id, name=name)
+    media = mimetypes.guess_type(name)[0] or "application/octet-stream"
+    path = storage.path(sha)
+    if not path.is_file():
+        raise NotFound(f"the file {name!r} of job {job_id} is missing from the storage")
+    return file_response(path, media, f'"{sha[:32]}"', immutable=True, filename=name)
 
 
 def _existing_job(job_id: PathId, session: SessionDep) -> Job:

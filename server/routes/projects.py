@@ -6,7 +6,13 @@ from fastapi import APIRouter, status
 
 from ..deps import AdminUser, AnnotatorUser, CuratorUser, SessionDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
-from ..schemas.projects import ProjectCreate, ProjectRead, ProjectUpdate
+from ..schemas.projects import (
+    GuidelineRead,
+    GuidelineUpdate,
+    ProjectCreate,
+    ProjectRead,
+    ProjectUpdate,
+)
 from ..services import projects as service
 from .params import PathId
 
@@ -53,3 +59,25 @@ def update_project(
 def delete_project(project_id: PathId, user: AdminUser, session: SessionDep) -> None:
     """Delete a project with its scans, labels, models and jobs (stored blobs are kept)."""
     service.delete_project(session, project_id=project_id)
+
+
+@router.get("/{project_id}/guideline", response_model=GuidelineRead, responses=NOT_FOUND)
+def get_guideline(project_id: PathId, user: AnnotatorUser, session: SessionDep) -> GuidelineRead:
+    """The project's annotation guideline as Markdown ("" while none was written)."""
+    return service.guideline(service.get_project(session, project_id=project_id))
+
+
+@router.put(
+    "/{project_id}/guideline",
+    response_model=GuidelineRead,
+    responses={
+        **NOT_FOUND,
+        413: {"model": Problem, "description": "request body too large"},
+        422: {"model": Problem, "description": "markdown longer than 100,000 characters"},
+    },
+)
+def put_guideline(
+    project_id: PathId, body: GuidelineUpdate, user: CuratorUser, session: SessionDep
+) -> GuidelineRead:
+    """Replace the annotation guideline (Markdown, up to 100,000 characters)."""
+    return service.set_guideline(session, project_id=project_id, markdown=body.markdown)

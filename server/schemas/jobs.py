@@ -26,6 +26,36 @@ class FeaturesPayload(_Payload):
     features: dict[str, Any] = Field(default_factory=dict, description="FeatureParams overrides")
 
 
+class TrainOptions(BaseModel):
+    """``options`` of a train job (all optional); checked at ``POST /jobs``, used by the worker."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    member_names: list[str] | None = Field(
+        default=None, min_length=1, max_length=32, description="registry names; sets the count"
+    )
+    stack: str | None = Field(default=None, description="default: the base version's, IRZ_N3_CAP")
+    val_fraction: float = Field(default=0.2, ge=0, lt=1)
+    patience: int = Field(default=5, ge=1)
+    lr: float = Field(default=1e-3, gt=0)
+    batch_size: int = Field(default=5, ge=2)
+    n_tiles: int = Field(default=5, ge=1)
+    buffer: int = Field(default=32, ge=0)
+    fusion: Literal["multi", "early"] = "multi"
+    seed: int = 0
+    warm_start: bool = Field(default=True, description="from the base or the active version")
+    pseudo_labels: bool = Field(
+        default=False, description="fill unlabelled pixels with the base version's pseudo-labels"
+    )
+    pseudo_threshold: float = Field(default=0.9, ge=0, le=1)
+    pseudo_weight: float = Field(default=0.3, ge=0, le=1)
+    promote: Literal["if_not_worse", "always", "never"] = "if_not_worse"
+    tolerance: float = Field(
+        default=0.0, ge=0, le=1, description="promote if val mIoU >= active's - tolerance"
+    )
+    refresh: bool = Field(default=True, description="after a promotion, predict again")
+
+
 class TrainPayload(_Payload):
     project_id: Annotated[int, Field(ge=1, le=MAX_ID)]
     scan_ids: Ids = Field(default_factory=list, description="training scans; empty = all labelled")
@@ -34,7 +64,7 @@ class TrainPayload(_Payload):
     base_model_version_id: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(
         None, description="fine-tune from this version instead of training from scratch"
     )
-    options: dict[str, Any] = Field(default_factory=dict)
+    options: TrainOptions = Field(default_factory=TrainOptions)
 
 
 class PredictPayload(_Payload):

@@ -76,6 +76,26 @@ class ProjectUpdate(BaseModel):
     description: Annotated[str, Field(max_length=4000)] | None = None
 
 
+MAX_GUIDELINE_CHARS = 100_000
+
+
+class GuidelineUpdate(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{"markdown": "# Mangroves\n\nLabel prop roots as *Trunk*, not *Branch*."}]
+        },
+    )
+    markdown: Annotated[str, Field(max_length=MAX_GUIDELINE_CHARS)]
+
+
+class GuidelineRead(BaseModel):
+    """The project's annotation guideline (Markdown); "" and no date while none was written."""
+
+    markdown: str
+    updated_at: datetime | None
+
+
 class ClassInfo(BaseModel):
     id: int
     name: str

@@ -24,6 +24,24 @@ def scan_artefacts(session: Session, *, scan_id: int) -> dict[str, Artefact]:
     return {a.name: a for a in rows}
 
 
+def scan_blobs(session: Session, *, scan_id: int) -> dict[str, str]:
+    """Scan-level artefact name -> blob SHA-256: two columns, no row objects (the hot paths of
+    layers and labels need nothing else)."""
+    q = sa.select(Artefact.name, Artefact.sha256).where(
+        Artefact.scan_id == scan_id, Artefact.prediction_id.is_(None)
+    )
+    return {name: sha for name, sha in session.execute(q).tuples()}
+
+
+def prediction_blob(session: Session, *, prediction_id: int, name: str) -> str | None:
+    """The blob SHA-256 of one map of a prediction, None if it has no such map."""
+    return session.scalar(
+        sa.select(Artefact.sha256).where(
+            Artefact.prediction_id == prediction_id, Artefact.name == name
+        )
+    )
+
+
 def prediction_artefacts(session: Session, *, prediction_id: int) -> dict[str, Artefact]:
     rows = session.scalars(sa.select(Artefact).where(Artefact.prediction_id == prediction_id))
     return {a.name: a for a in rows}
@@ -88,8 +106,13 @@ def _valid(winner_path: str) -> np.ndarray:
     return valid
 
 
-def valid_mask(storage: Storage, winner: Artefact | None, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool, True where a pixel has a point; all True without a winner map."""
+def valid_mask(
+    storage: Storage, winner: Artefact | str | None, shape: tuple[int, int]
+) -> np.ndarray:
+    """(H, W) bool, True where a pixel has a point; all True without a winner map.
+
+    ``winner``: the winner.npy artefact or its blob SHA-256."""
     if winner is None:
         return np.ones(shape, dtype=bool)
-    return _valid(str(storage.path(winner.sha256)))  # blobs never change: safe to cache
+    sha = winner if isinstance(winner, str) else winner.sha256
+    return _valid(str(storage.path(sha)))  # blobs never change: safe to cache

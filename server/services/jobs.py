@@ -6,8 +6,10 @@ succeeded | failed | cancelled with conditional UPDATEs, so two workers never ru
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
+from collections.abc import Iterable
 from datetime import timedelta
 from typing import Any
 
@@ -19,8 +21,11 @@ from ..db import Job, JobStatus, JobType, Project, Scan, User, utcnow
 from ..db.session import begin_write, rows_affected
 from ..errors import Conflict, NotFound
 from ..schemas.jobs import JobCreate
+from ..settings import Settings
 
 _LOG_LIMIT = 200_000  # characters of log kept per job (the tail)
+SCAN_DELETED = "the scan was deleted"
+log = logging.getLogger(__name__)
 
 
 def worker_name() -> str:
@@ -35,15 +40,33 @@ def new_job(
     project_id: int | None = None,
     scan_id: int | None = None,
 ) -> Job:
-    """A queued job row (not yet added: the caller adds it inside its own transaction)."""
+    """A queued job row (not yet added: the caller adds it inside its own transaction).
+
+    A payload with ``parent_job_id`` (an ensemble member's) sets ``parent_id``.
+    """
     return Job(
         type=type,
         status=JobStatus.queued,
         payload=payload.model_dump(mode="json"),
         project_id=project_id,
         scan_id=scan_id,
+        parent_id=getattr(payload, "parent_job_id", None),
         created_by_id=None if user is None else user.id,
     )
+
+
+def enqueue(settings: Settings | None, job_ids: Iterable[int]) -> None:
+    """Put committed job rows on the queue. Never fails the request: if the queue is down the
+    rows stay queued and the next sweep of any worker enqueues them."""
+    if settings is None:
+        return
+    from workers.queue import enqueue_job  # Huey and the settings only: no torch, no models
+
+    for job_id in job_ids:
+        try:
+            enqueue_job(settings, job_id)
+        except Exception:  # any queue failure: the row is the source of truth
+            log.warning("could not enqueue job %s; the workers' sweep will", job_id, exc_info=True)
 
 
 def _check_refs(session: Session, body: JobCreate) -> tuple[int | None, int | None]:
@@ -68,7 +91,10 @@ def _check_refs(session: Session, body: JobCreate) -> tuple[int | None, int | No
     return project_id, scan_id
 
 
-def submit_job(session: Session, *, body: JobCreate, user: User) -> Job:
+def submit_job(
+    session: Session, *, body: JobCreate, user: User, settings: Settings | None = None
+) -> Job:
+    """Insert a queued job and (with ``settings``) enqueue it."""
     project_id, scan_id = _check_refs(session, body)
     job = new_job(
         type=JobType(body.type),
@@ -79,6 +105,7 @@ def submit_job(session: Session, *, body: JobCreate, user: User) -> Job:
     )
     session.add(job)
     session.commit()
+    enqueue(settings, [job.id])
     return job
 
 
@@ -87,6 +114,21 @@ def get_job(session: Session, *, job_id: int) -> Job:
     if job is None:
         raise NotFound(f"job {job_id} does not exist")
     return job
+
+
+def job_file(session: Session, *, job_id: int, name: str) -> tuple[str, int]:
+    """(blob SHA-256, bytes) of file ``name`` that export job ``job_id`` wrote (its
+    ``result["files"]``); NotFound for another job type, an unfinished job or an unknown name."""
+    job = get_job(session, job_id=job_id)
+    if job.type is not JobType.export:
+        raise NotFound(f"job {job_id} is a {job.type.value} job: only export jobs have files")
+    files = job.result.get("files") if isinstance(job.result, dict) else None
+    for entry in files or []:
+        if isinstance(entry, dict) and entry.get("name") == name:
+            return str(entry["sha256"]), int(entry.get("bytes", 0))
+    if job.status is not JobStatus.succeeded:
+        raise NotFound(f"job {job_id} is {job.status.value}: it has no file {name!r} (yet)")
+    raise NotFound(f"export job {job_id} has no file {name!r}", hint="GET /jobs/{id} lists them")
 
 
 def list_jobs(
@@ -159,12 +201,24 @@ def start_job(session: Session, *, job_id: int, worker: str | None = None) -> bo
     return bool(rows_affected(res))
 
 
-def report_progress(session: Session, *, job_id: int, fraction: float, message: str) -> bool:
-    """Record progress (also the heartbeat); returns whether a cancel was requested."""
+def _running(job_id: int, worker: str | None) -> sa.ColumnElement[bool]:
+    """The job is running (and, with ``worker``, run by that worker)."""
+    cond = (Job.id == job_id) & (Job.status == JobStatus.running)
+    return cond if worker is None else cond & (Job.worker == worker)
+
+
+def report_progress(
+    session: Session, *, job_id: int, fraction: float, message: str, worker: str | None = None
+) -> bool:
+    """Record progress (also the heartbeat); returns whether a cancel was requested.
+
+    With ``worker`` only that worker's run is updated: one the reaper gave up on (a paused VM
+    that wakes up) cannot overwrite the job another worker runs now.
+    """
     begin_write(session)
     session.execute(
         sa.update(Job)
-        .where(Job.id == job_id, Job.status == JobStatus.running)
+        .where(_running(job_id, worker))
         .values(progress=min(max(fraction, 0.0), 1.0), message=message[:500], heartbeat_at=utcnow())
     )
     cancel = session.scalar(sa.select(Job.cancel_requested).where(Job.id == job_id))
@@ -187,8 +241,10 @@ def finish_job(
     message: str = "",
     result: dict[str, Any] | None = None,
     error: str | None = None,
-) -> None:
-    """Move a running job to a final status."""
+    worker: str | None = None,
+) -> bool:
+    """Move a running job to a final status; False if it was not running (or, with ``worker``,
+    is run by another worker now)."""
     if not status.finished:
         raise ValueError(f"{status} is not a final status")
     begin_write(session)
@@ -199,10 +255,25 @@ def finish_job(
         values["result"] = result
     if error is not None:
         values["error"] = error
-    session.execute(
-        sa.update(Job).where(Job.id == job_id, Job.status == JobStatus.running).values(**values)
-    )
+    res = session.execute(sa.update(Job).where(_running(job_id, worker)).values(**values))
     session.commit()
+    return bool(rows_affected(res))
+
+
+def fail_unfinished_for_scan(session: Session, *, scan_id: int) -> None:
+    """Inside the caller's write transaction: fail the scan's queued and running jobs (before
+    it is deleted; ``jobs.scan_id`` then becomes NULL and the history stays)."""
+    session.execute(
+        sa.update(Job)
+        .where(Job.scan_id == scan_id, Job.status.in_([JobStatus.queued, JobStatus.running]))
+        .values(
+            status=JobStatus.failed,
+            finished_at=utcnow(),
+            error=SCAN_DELETED,
+            message=SCAN_DELETED,
+            cancel_requested=True,
+        )
+    )
 
 
 def requeue_stale(

@@ -12,6 +12,8 @@ from __future__ import annotations
 import hashlib
 import io
 import re
+import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,7 +65,9 @@ def encode_png(image: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _open_png(data: bytes, shape: tuple[int, int], what: str) -> np.ndarray:
+def _open_png(data: bytes, shape: tuple[int, int], what: str) -> tuple[np.ndarray, list[int]]:
+    """(H, W) uint8 values of a single-channel PNG and their 256-bin histogram (Pillow's, in C:
+    a third of numpy's bincount on a 540 × 1440 mask)."""
     h, w = shape
     try:
         with Image.open(io.BytesIO(data)) as img:
@@ -82,15 +86,17 @@ def _open_png(data: bytes, shape: tuple[int, int], what: str) -> np.ndarray:
                     f"the {what} must be 8-bit single-channel (class ids), got mode {img.mode}",
                     code="wrong_mode",
                 )
-            return np.asarray(img.convert("L") if img.mode == "1" else img, dtype=np.uint8)
+            grey = img.convert("L") if img.mode == "1" else img
+            grey.load()
+            return np.asarray(grey, dtype=np.uint8), grey.histogram()[:256]
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise Invalid(f"the {what} is not a readable PNG: {exc}", code="corrupt_file") from None
 
 
 def decode_mask(data: bytes, *, shape: tuple[int, int], num_classes: int) -> np.ndarray:
     """(H, W) uint8 class ids from a PNG; unknown ids (not 0..K-1, not 255) -> 422."""
-    mask = _open_png(data, shape, "mask")
-    _check_ids(mask, num_classes)
+    mask, counts = _open_png(data, shape, "mask")
+    _check_ids(counts, num_classes)
     return mask
 
 
@@ -103,9 +109,13 @@ def storable_png(data: bytes) -> bytes | None:
         return data if img.mode == "L" and img.format == "PNG" else None
 
 
-def _check_ids(mask: np.ndarray, num_classes: int) -> None:
-    counts = np.bincount(mask.reshape(-1), minlength=256)
-    bad = [i for i in np.flatnonzero(counts) if i >= num_classes and i != UNLABELLED]
+def class_counts(mask: np.ndarray) -> list[int]:
+    """The 256-bin histogram of a (H, W) uint8 mask."""
+    return Image.fromarray(np.ascontiguousarray(mask, dtype=np.uint8), mode="L").histogram()
+
+
+def _check_ids(counts: list[int], num_classes: int) -> None:
+    bad = [i for i, n in enumerate(counts) if n and i >= num_classes and i != UNLABELLED]
     if bad:
         raise Invalid(
             f"unknown class id(s) {bad[:10]} in the mask: the schema has ids 0..{num_classes - 1}"
@@ -117,7 +127,7 @@ def _check_ids(mask: np.ndarray, num_classes: int) -> None:
 
 def decode_verified(data: bytes, *, shape: tuple[int, int]) -> np.ndarray:
     """(H, W) bool from a PNG where any non-zero value means verified."""
-    return _open_png(data, shape, "verified mask") > 0
+    return _open_png(data, shape, "verified mask")[0] > 0
 
 
 @dataclass
@@ -168,8 +178,8 @@ def require_ready(scan: Scan) -> tuple[int, int]:
 def empty_mask(storage: Storage, session: Session, scan: Scan) -> np.ndarray:
     """The mask before any version: 255 (unlabelled) where a point is, Void where none."""
     shape = require_ready(scan)
-    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
-    valid = artefacts_service.valid_mask(storage, arts.get("winner.npy"), shape)
+    blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
+    valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
     void = projects_service.class_schema(scan.project).void
     return np.where(valid, UNLABELLED, UNLABELLED if void is None else void).astype(np.uint8)
 
@@ -177,6 +187,38 @@ def empty_mask(storage: Storage, session: Session, scan: Scan) -> np.ndarray:
 def load_mask(storage: Storage, row: LabelVersion) -> np.ndarray:
     with Image.open(storage.path(row.mask_sha256)) as img:
         return np.asarray(img, dtype=np.uint8)
+
+
+class _RecentMasks:
+    """Decoded masks of recent versions by blob SHA-256 (read-only; blobs never change), so a
+    save compares against its base version without decoding its PNG again."""
+
+    def __init__(self, size: int) -> None:
+        self._size = size
+        self._items: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, storage: Storage, row: LabelVersion) -> np.ndarray:
+        with self._lock:
+            mask = self._items.get(row.mask_sha256)
+            if mask is not None:
+                self._items.move_to_end(row.mask_sha256)
+                return mask
+        mask = load_mask(storage, row)
+        self.put(row.mask_sha256, mask)
+        return mask
+
+    def put(self, sha256: str, mask: np.ndarray) -> None:
+        mask = mask.copy()
+        mask.setflags(write=False)
+        with self._lock:
+            self._items[sha256] = mask
+            self._items.move_to_end(sha256)
+            while len(self._items) > self._size:
+                self._items.popitem(last=False)
+
+
+_recent = _RecentMasks(32)  # 32 × 540 × 1440 bytes ≈ 25 MB per process
 
 
 def load_verified(storage: Storage, row: LabelVersion | None, shape: tuple[int, int]) -> np.ndarray:
@@ -214,9 +256,9 @@ def _derived_png(
 ) -> tuple[Path, str]:
     """A PNG computed from the scan's maps, kept in the storage cache (not a blob: no fsync)."""
     shape = require_ready(scan)
-    winner = artefacts_service.scan_artefacts(session, scan_id=scan.id).get("winner.npy")
+    winner = artefacts_service.scan_blobs(session, scan_id=scan.id).get("winner.npy")
     void = projects_service.class_schema(scan.project).void
-    source = f"{what}:{winner.sha256 if winner else shape}:{void}"
+    source = f"{what}:{winner or shape}:{void}"
     key = hashlib.sha256(source.encode()).hexdigest()[:32]
     path = storage.cache_path(f"{key}.png")
     if not path.is_file():
@@ -253,8 +295,8 @@ def save_version(
     base_row = head(session, scan)
     # content-addressed: safe to store before the transaction
     mask_blob = storage.put_bytes(mask_png if mask_png is not None else encode_png(mask))
-    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
-    valid = artefacts_service.valid_mask(storage, arts.get("winner.npy"), shape)
+    blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
+    valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
     n_valid = max(int(np.count_nonzero(valid)), 1)
     labelled = int(np.count_nonzero(valid & (mask != UNLABELLED)))
     if verified is None:  # unchanged: the base version's mask and count
@@ -263,10 +305,10 @@ def save_version(
     else:
         verified_sha = storage.put_bytes(encode_png(verified.astype(np.uint8))).sha256
         n_verified = int(np.count_nonzero(valid & verified))
-    counts = np.bincount(mask.reshape(-1), minlength=256)
+    counts = class_counts(mask)
     changed = None
     if edit is not None:
-        before = load_mask(storage, base_row) if base_row else empty_mask(storage, session, scan)
+        before = _recent.get(storage, base_row) if base_row else empty_mask(storage, session, scan)
         changed = int(np.count_nonzero(before != mask))
 
     begin_write(session)
@@ -294,7 +336,7 @@ def save_version(
         source=source,
         mask_sha256=mask_blob.sha256,
         verified_sha256=verified_sha,
-        class_counts={str(i): int(counts[i]) for i in np.flatnonzero(counts)},
+        class_counts={str(i): n for i, n in enumerate(counts) if n},
         labelled_pixels=labelled,
         verified_pixels=n_verified,
         reverted_from=reverted_from,
@@ -320,6 +362,7 @@ def save_version(
         current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
         _stale(scan.id, current or 0)
     scan.head_version = new
+    _recent.put(mask_blob.sha256, mask)
     return row
 
 
@@ -388,8 +431,8 @@ def accept_pseudo(
     pseudo = np.asarray(
         predictions_service.prediction_map(session, storage, prediction=pred, name="pseudo_label")
     )
-    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
-    select = artefacts_service.valid_mask(storage, arts.get("winner.npy"), shape).copy()
+    blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
+    select = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape).copy()
     if request.region is not None:
         select &= region_mask(request.region, shape)
     if request.min_confidence is not None:

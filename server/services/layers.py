@@ -24,7 +24,7 @@ from sqlalchemy.orm import Session
 from spherelabel.errors import ConfigError
 from spherelabel.stacks import resolve
 
-from ..db import Artefact, Scan
+from ..db import Scan
 from ..errors import NotFound
 from ..schemas.layers import LayerRead
 from ..storage import Storage
@@ -51,11 +51,12 @@ def _manifest(path: str) -> dict[str, Any]:
     return manifest
 
 
-def manifest(storage: Storage, arts: dict[str, Artefact]) -> dict[str, Any]:
-    art = arts.get("manifest.json")
-    if art is None:
+def manifest(storage: Storage, blobs: dict[str, str]) -> dict[str, Any]:
+    """The scan's manifest.json; ``blobs``: artefact name -> SHA-256 (``scan_blobs``)."""
+    sha = blobs.get("manifest.json")
+    if sha is None:
         raise NotFound("the scan has no feature cube yet")
-    return _manifest(str(storage.path(art.sha256)))  # blobs never change: safe to cache
+    return _manifest(str(storage.path(sha)))  # blobs never change: safe to cache
 
 
 def _etag(*parts: str) -> str:
@@ -84,7 +85,7 @@ def _cached(storage: Storage, key: str, media_type: str, make: Callable[[], byte
 
 def list_layers(session: Session, storage: Storage, *, scan: Scan) -> list[LayerRead]:
     labels_service.require_ready(scan)
-    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    arts = artefacts_service.scan_blobs(session, scan_id=scan.id)
     man = manifest(storage, arts)
     base = f"/api/v1/scans/{scan.id}/layers"
     out = []
@@ -122,8 +123,8 @@ def _channel_index(man: dict[str, Any], names: list[str]) -> list[int]:
     return [man["channels"].index(c) for c in names]
 
 
-def _cube_slice(storage: Storage, arts: dict[str, Artefact], man: dict[str, Any], name: str) -> Any:
-    """(channel indices, cube artefact) of a stack or channel name; None if it is neither."""
+def _cube_slice(man: dict[str, Any], name: str) -> list[int] | None:
+    """The cube's channel indices of a stack or channel name; None if it is neither."""
     if name in man["channels"]:
         return _channel_index(man, [name])
     try:
@@ -144,13 +145,16 @@ def layer(
     fmt: str,
     model_version_id: int | None = None,
 ) -> Served:
-    """The file serving layer ``name`` as ``fmt`` ("png" or "npy"); NotFound if no such layer."""
+    """The file serving layer ``name`` as ``fmt`` ("png" or "npy"); NotFound if no such layer.
+
+    One query for the scan's blobs (two for a prediction layer); rendering happens only on a
+    cache miss."""
     labels_service.require_ready(scan)
-    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
-    man = manifest(storage, arts)
     media = "image/png" if fmt == "png" else "application/octet-stream"
     if name in predictions_service.PREDICTION_LAYERS:
         return _prediction_layer(session, storage, scan, name, fmt, model_version_id)
+    blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
+    man = manifest(storage, blobs)
     if fmt == "png":
         canonical = name
         if name not in man["channels"]:
@@ -158,30 +162,28 @@ def layer(
                 canonical = resolve(name).name
             except ConfigError:
                 canonical = name
-        preview = arts.get(f"previews/{canonical}.png")
+        preview = blobs.get(f"previews/{canonical}.png")
         if preview is None and name == "ground_truth":
-            preview = arts.get("previews/labels.png")
+            preview = blobs.get("previews/labels.png")
         if preview is not None:
-            return Served(storage.path(preview.sha256), f'"{preview.sha256[:32]}"', media)
-        if name == "range_m" and "range.npy" in arts:
-            return _render_map(storage, arts["range.npy"], arts.get("winner.npy"), "viridis")
+            return Served(storage.path(preview), f'"{preview[:32]}"', media)
+        if name == "range_m" and "range.npy" in blobs:
+            return _render_map(storage, blobs["range.npy"], blobs.get("winner.npy"), "viridis")
         raise NotFound(f"scan {scan.id} has no PNG layer {name!r}", hint="GET …/layers lists them")
-    if name in MAPS and MAPS[name] in arts:
-        art = arts[MAPS[name]]
-        return Served(storage.path(art.sha256), f'"{art.sha256[:32]}"', media)
-    if name == "ground_truth" and "labels.png" in arts:
-        art = arts["labels.png"]
-        return _cached(
-            storage, _etag(art.sha256, "gt-npy"), media, lambda: _npy(_read_png(storage, art))
-        )
-    index = _cube_slice(storage, arts, man, name)
-    if index is None or "cube.npy" not in arts:
+    if name in MAPS and MAPS[name] in blobs:
+        sha = blobs[MAPS[name]]
+        return Served(storage.path(sha), f'"{sha[:32]}"', media)
+    if name == "ground_truth" and "labels.png" in blobs:
+        gt = blobs["labels.png"]
+        return _cached(storage, _etag(gt, "gt-npy"), media, lambda: _npy(_read_png(storage, gt)))
+    index = _cube_slice(man, name)
+    if index is None or "cube.npy" not in blobs:
         raise NotFound(f"scan {scan.id} has no layer {name!r}", hint="GET …/layers lists them")
-    cube = arts["cube.npy"]
-    key = _etag(cube.sha256, "slice", ",".join(map(str, index)))
+    cube = blobs["cube.npy"]
+    key = _etag(cube, "slice", ",".join(map(str, index)))
 
     def make() -> bytes:
-        data = storage.load_array(cube.sha256)
+        data = storage.load_array(cube)
         return _npy(data[index[0]] if len(index) == 1 else data[index])
 
     return _cached(storage, key, media, make)
@@ -190,7 +192,7 @@ def layer(
 def thumbnail(session: Session, storage: Storage, *, scan: Scan, width: int) -> Served:
     """The scan's first stack preview, downscaled to ``width`` pixels wide (aspect kept)."""
     labels_service.require_ready(scan)
-    arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
+    arts = artefacts_service.scan_blobs(session, scan_id=scan.id)
     man = manifest(storage, arts)
     names = [f"previews/{s}.png" for s in man["stacks"]] + [
         f"previews/{c}.png" for c in man["channels"]
@@ -200,28 +202,28 @@ def thumbnail(session: Session, storage: Storage, *, scan: Scan, width: int) -> 
         raise NotFound(f"scan {scan.id} has no preview to make a thumbnail of")
 
     def make() -> bytes:
-        with Image.open(storage.path(preview.sha256)) as img:
+        with Image.open(storage.path(preview)) as img:
             rgb = img.convert("RGB")
         height = max(1, round(rgb.height * width / rgb.width))
         return _png(np.asarray(rgb.resize((width, height), Image.Resampling.BOX)))
 
-    return _cached(storage, _etag(preview.sha256, "thumb", str(width)), "image/png", make)
+    return _cached(storage, _etag(preview, "thumb", str(width)), "image/png", make)
 
 
-def _read_png(storage: Storage, art: Artefact) -> np.ndarray:
-    with Image.open(storage.path(art.sha256)) as img:
+def _read_png(storage: Storage, sha256: str) -> np.ndarray:
+    with Image.open(storage.path(sha256)) as img:
         return np.asarray(img)
 
 
-def _render_map(storage: Storage, art: Artefact, winner: Artefact | None, cmap: str) -> Served:
+def _render_map(storage: Storage, sha256: str, winner: str | None, cmap: str) -> Served:
     from spherelabel.render import render_map
 
     def make() -> bytes:
-        values = np.asarray(storage.load_array(art.sha256))
+        values = np.asarray(storage.load_array(sha256))
         valid = artefacts_service.valid_mask(storage, winner, values.shape)
         return _png(render_map(values, valid, cmap=cmap))
 
-    return _cached(storage, _etag(art.sha256, cmap), "image/png", make)
+    return _cached(storage, _etag(sha256, cmap), "image/png", make)
 
 
 def _prediction_layer(
@@ -237,16 +239,16 @@ def _prediction_layer(
     pred = predictions_service.find_prediction(
         session, scan=scan, model_version_id=model_version_id
     )
-    art = artefacts_service.prediction_artefacts(session, prediction_id=pred.id).get(name)
-    if art is None:
+    sha = artefacts_service.prediction_blob(session, prediction_id=pred.id, name=name)
+    if sha is None:
         raise NotFound(f"the prediction of model version {pred.model_version_id} has no {name}")
     if fmt == "npy":
-        return Served(storage.path(art.sha256), f'"{art.sha256[:32]}"', "application/octet-stream")
-    schema = projects_service.class_schema(scan.project)
-    winner = artefacts_service.scan_artefacts(session, scan_id=scan.id).get("winner.npy")
+        return Served(storage.path(sha), f'"{sha[:32]}"', "application/octet-stream")
 
-    def make() -> bytes:
-        values = np.asarray(storage.load_array(art.sha256))
+    def make() -> bytes:  # only on a cache miss: the schema and the winner map are needed here
+        schema = projects_service.class_schema(scan.project)
+        winner = artefacts_service.scan_blobs(session, scan_id=scan.id).get("winner.npy")
+        values = np.asarray(storage.load_array(sha))
         valid = artefacts_service.valid_mask(storage, winner, values.shape[-2:])
         if name == "pseudo_label":
             return _png(render_labels(values.astype(np.uint8), schema.palette(), void=schema.void))
@@ -254,4 +256,4 @@ def _prediction_layer(
             return _png(render_map(values, valid, cmap="viridis", vmin=0.0, vmax=1.0))
         return _png(render_uncertainty(values, valid, vmax=math.log(schema.num_classes)))
 
-    return _cached(storage, _etag(art.sha256, name), "image/png", make)
+    return _cached(storage, _etag(sha, name), "image/png", make)

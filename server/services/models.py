@@ -24,10 +24,19 @@ def register_model_version(
     name: str = "",
     job_id: int | None = None,
 ) -> ModelVersion:
-    """A new candidate version numbered after the project's newest (workers call this)."""
+    """A new candidate version numbered after the project's newest (workers call this).
+
+    Idempotent per ``job_id``: if that job registered a version already (a retried join), that
+    version is returned and nothing is added; the partial unique index on ``job_id`` settles a
+    race between two registrations of one job.
+    """
     projects_service.get_project(session, project_id=project_id)
     for _ in range(5):  # two trainings finishing at once race for the number: retry
         begin_write(session)
+        existing = _of_job(session, job_id)
+        if existing is not None:
+            session.commit()
+            return existing
         newest = session.scalar(
             sa.select(sa.func.max(ModelVersion.version)).where(
                 ModelVersion.project_id == project_id
@@ -47,9 +56,15 @@ def register_model_version(
         try:
             session.commit()
             return row
-        except IntegrityError:
+        except IntegrityError:  # the number was taken, or this job registered meanwhile
             session.rollback()
     raise Conflict(f"could not number a new model version of project {project_id}")
+
+
+def _of_job(session: Session, job_id: int | None) -> ModelVersion | None:
+    if job_id is None:
+        return None
+    return session.scalar(sa.select(ModelVersion).where(ModelVersion.job_id == job_id))
 
 
 def get_model(session: Session, *, model_id: int) -> ModelVersion:

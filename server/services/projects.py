@@ -13,10 +13,10 @@ from spherelabel.projection import GridParams
 from spherelabel.schemas import ClassSchema, load_schema
 from spherelabel.stacks import resolve_all
 
-from ..db import Project, Scan, User
+from ..db import Project, Scan, User, utcnow
 from ..db.session import begin_write
 from ..errors import Conflict, Invalid, NotFound
-from ..schemas.projects import ClassInfo, ProjectCreate, ProjectRead
+from ..schemas.projects import ClassInfo, GuidelineRead, ProjectCreate, ProjectRead
 
 
 def feature_params(overrides: dict[str, Any]) -> Any:
@@ -94,6 +94,19 @@ def delete_project(session: Session, *, project_id: int) -> None:
     project = get_project(session, project_id=project_id)
     session.delete(project)
     session.commit()
+
+
+def guideline(project: Project) -> GuidelineRead:
+    return GuidelineRead(markdown=project.guideline or "", updated_at=project.guideline_updated_at)
+
+
+def set_guideline(session: Session, *, project_id: int, markdown: str) -> GuidelineRead:
+    """Replace the project's annotation guideline (Markdown, stored as sent)."""
+    begin_write(session)
+    project = get_project(session, project_id=project_id)
+    project.guideline, project.guideline_updated_at = markdown, utcnow()
+    session.commit()
+    return guideline(project)
 
 
 def scan_counts(session: Session, project_ids: list[int]) -> dict[int, int]:

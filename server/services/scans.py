@@ -99,11 +99,12 @@ def register_file(
         os.link(writer.temp_path, named)  # the readers look at the suffix
         fmt, summaries = _parse(named, settings)  # labels are mapped at ingest
     blob = writer.commit()
-    return _add_scans(session, project, blob, safe, fmt, summaries, name, user)
+    return _add_scans(session, settings, project, blob, safe, fmt, summaries, name, user)
 
 
 def _add_scans(
     session: Session,
+    settings: Settings,
     project: Project,
     blob: BlobRef,
     source_name: str,
@@ -135,21 +136,23 @@ def _add_scans(
     session.add_all(rows)
     try:
         session.flush()
-        for scan in rows:
-            session.add(
-                jobs_service.new_job(
-                    type=JobType.ingest,
-                    payload=IngestPayload(scan_id=scan.id),
-                    user=user,
-                    project_id=project.id,
-                    scan_id=scan.id,
-                )
+        jobs = [
+            jobs_service.new_job(
+                type=JobType.ingest,
+                payload=IngestPayload(scan_id=scan.id),
+                user=user,
+                project_id=project.id,
+                scan_id=scan.id,
             )
+            for scan in rows
+        ]
+        session.add_all(jobs)
         session.commit()
     except IntegrityError:
         session.rollback()
         taken = ", ".join(repr(s.name) for s in rows)
         raise Conflict(f"project {project.name!r} has a scan named {taken} already") from None
+    jobs_service.enqueue(settings, [j.id for j in jobs])
     return rows
 
 
@@ -245,9 +248,12 @@ def list_scans(
 
 
 def delete_scan(session: Session, *, scan_id: int) -> None:
-    """Delete the scan's rows (labels, artefacts, jobs cascade); blobs stay (may be shared)."""
+    """Delete the scan's rows (labels, artefacts cascade); blobs stay (may be shared). Its jobs
+    stay in the history without the scan; unfinished ones fail with "the scan was deleted"."""
     begin_write(session)
-    session.delete(get_scan(session, scan_id=scan_id))
+    scan = get_scan(session, scan_id=scan_id)
+    jobs_service.fail_unfinished_for_scan(session, scan_id=scan_id)
+    session.delete(scan)
     session.commit()
 
 

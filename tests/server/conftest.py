@@ -10,7 +10,6 @@ from __future__ import annotations
 import secrets
 import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,9 +23,8 @@ from server.db.session import Database
 from server.services import users as users_service
 from server.settings import Settings
 from spherelabel.scan import Scan
-from tests.conftest import need_service
+from tests.conftest import fresh_database
 
-PG_ADMIN_URL = "postgresql://postgres@127.0.0.1:5432/test"
 TEST_GRID = {"step_v_deg": 1.0, "step_h_deg": 1.0}  # 135 x 360: fast ingest
 TEST_FEATURES = {"radius": 0.5, "max_neighbors": 20}
 TEST_STACKS = ["IRZ", "N3", "CAP"]  # no PCA/MNF/ICA fits: quick ingest
@@ -34,26 +32,6 @@ TEST_STACKS = ["IRZ", "N3", "CAP"]  # no PCA/MNF/ICA fits: quick ingest
 
 def unique(prefix: str) -> str:
     return f"{prefix}-{uuid.uuid4().hex[:10]}"
-
-
-@contextmanager
-def fresh_database(kind: str, folder: Path) -> Iterator[str]:
-    """The URL of a new, empty database: a SQLite file in ``folder`` or ``sl_test_<hex>`` on
-    PostgreSQL (dropped afterwards)."""
-    if kind == "sqlite":
-        yield f"sqlite:///{folder / 'test.db'}"
-        return
-    need_service("PostgreSQL", 5432)
-    import psycopg
-
-    name = f"sl_test_{secrets.token_hex(6)}"
-    with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    try:
-        yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
-    finally:
-        with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
-            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
 
 def app_settings(database_url: str, folder: Path) -> Settings:

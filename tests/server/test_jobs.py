@@ -6,10 +6,15 @@ import json
 import threading
 import time
 
+import pytest
 from fastapi.testclient import TestClient
+from pydantic import BaseModel
+from sqlalchemy.exc import IntegrityError
 
-from server.db import JobStatus
+from server.db import Job, JobStatus, JobType, ModelStatus, ModelVersion
 from server.services import jobs as jobs_service
+from server.services import models as models_service
+from server.settings import Settings
 
 from .conftest import Account, new_project
 
@@ -174,3 +179,153 @@ def test_jobs_with_a_stale_heartbeat_are_requeued_then_failed(
             assert job["id"] in again and got["status"] == "queued"
         else:
             assert job["id"] in dead and got["status"] == "failed" and "heartbeat" in got["error"]
+
+
+def test_a_new_job_is_put_on_the_queue(
+    client: TestClient, curator: Account, settings: Settings
+) -> None:
+    from workers.queue import build_huey, queued_job_ids
+
+    project = new_project(client, curator)
+    job = client.post(
+        "/api/v1/jobs",
+        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
+        headers=curator.headers,
+    ).json()
+    assert job["id"] in queued_job_ids(build_huey(settings.huey_url))
+
+
+def test_train_options_are_checked_at_submission(client: TestClient, curator: Account) -> None:
+    project = new_project(client, curator)
+    for options in ({"lr": -1.0}, {"surprise": 1}, {"fusion": "late"}, {"batch_size": 1}):
+        body = {"type": "train", "payload": {"project_id": project["id"], "options": options}}
+        r = client.post("/api/v1/jobs", json=body, headers=curator.headers)
+        assert r.status_code == 422, (options, r.text)
+    body = {"type": "train", "payload": {"project_id": project["id"], "options": {"lr": 0.01}}}
+    r = client.post("/api/v1/jobs", json=body, headers=curator.headers)
+    assert r.status_code == 201 and r.json()["payload"]["options"]["lr"] == 0.01
+
+
+def test_only_the_worker_running_a_job_may_report_and_finish_it(
+    client: TestClient, curator: Account
+) -> None:
+    project = new_project(client, curator)
+    job = client.post(
+        "/api/v1/jobs",
+        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
+        headers=curator.headers,
+    ).json()
+    factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
+    with factory() as s:
+        assert jobs_service.start_job(s, job_id=job["id"], worker="now")
+        jobs_service.report_progress(s, job_id=job["id"], fraction=0.9, message="x", worker="old")
+        assert not jobs_service.finish_job(
+            s, job_id=job["id"], status=JobStatus.failed, error="stale", worker="old"
+        )
+        got = jobs_service.get_job(s, job_id=job["id"])
+        s.refresh(got)
+        assert got.status is JobStatus.running and got.progress == 0.0
+        jobs_service.report_progress(s, job_id=job["id"], fraction=0.5, message="y", worker="now")
+        assert jobs_service.finish_job(
+            s, job_id=job["id"], status=JobStatus.succeeded, worker="now"
+        )
+        s.refresh(got)
+        assert got.status is JobStatus.succeeded
+
+
+def test_member_jobs_point_at_their_parent(client: TestClient, curator: Account) -> None:
+    class Member(BaseModel):
+        project_id: int
+        parent_job_id: int
+
+    project = new_project(client, curator)
+    parent = client.post(
+        "/api/v1/jobs",
+        json={"type": "train", "payload": {"project_id": project["id"]}},
+        headers=curator.headers,
+    ).json()
+    factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
+    with factory() as s:
+        child = jobs_service.new_job(
+            type=JobType.train,
+            payload=Member(project_id=int(project["id"]), parent_job_id=parent["id"]),
+            user=None,
+            project_id=int(project["id"]),
+        )
+        s.add(child)
+        s.commit()
+        assert child.parent_id == parent["id"]
+        assert s.get(Job, parent["id"]).parent_id is None  # type: ignore[union-attr]
+
+
+def test_a_version_is_registered_once_per_job(client: TestClient, curator: Account) -> None:
+    project = new_project(client, curator)
+    job = client.post(
+        "/api/v1/jobs",
+        json={"type": "train", "payload": {"project_id": project["id"]}},
+        headers=curator.headers,
+    ).json()
+    factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
+    pid = int(project["id"])  # type: ignore[arg-type]
+    with factory() as s:
+        first = models_service.register_model_version(
+            s, project_id=pid, members=[{"name": "a"}], job_id=job["id"]
+        )
+    with factory() as s:
+        again = models_service.register_model_version(
+            s, project_id=pid, members=[{"name": "b"}], job_id=job["id"]
+        )
+        other = models_service.register_model_version(s, project_id=pid, members=[{"name": "c"}])
+    assert again.id == first.id and again.members == [{"name": "a"}]
+    assert other.version == first.version + 1
+    with factory() as s:  # the index itself refuses a second row of the job
+        s.add(
+            ModelVersion(
+                project_id=pid,
+                version=99,
+                status=ModelStatus.candidate,
+                members=[],
+                job_id=job["id"],
+            )
+        )
+        with pytest.raises(IntegrityError):
+            s.commit()
+
+
+def test_export_job_files_download(
+    client: TestClient, curator: Account, annotator: Account, settings: Settings
+) -> None:
+    project = new_project(client, curator)
+    factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
+    storage = client.app.state.storage  # type: ignore[attr-defined]
+    blob = storage.put_bytes(b"ply\nformat ascii 1.0\nend_header\n")
+    with factory() as s:
+        job = Job(
+            type=JobType.export,
+            status=JobStatus.succeeded,
+            payload={"scan_ids": [1]},
+            project_id=int(project["id"]),  # type: ignore[arg-type]
+            result={
+                "files": [
+                    {"scan_id": 1, "name": "tree.ply", "sha256": blob.sha256, "bytes": blob.size}
+                ]
+            },  # fmt: skip
+        )
+        s.add(job)
+        s.commit()
+        job_id = job.id
+    url = f"/api/v1/jobs/{job_id}/files/tree.ply"
+    assert client.get(url, headers=annotator.headers).status_code == 403
+    r = client.get(url, headers=curator.headers)
+    assert r.status_code == 200 and r.content.startswith(b"ply\n")
+    assert r.headers["content-disposition"] == 'attachment; filename="tree.ply"'
+    assert r.headers["etag"] == f'"{blob.sha256[:32]}"'
+    missing = client.get(f"/api/v1/jobs/{job_id}/files/other.ply", headers=curator.headers)
+    assert missing.status_code == 404 and "other.ply" in missing.json()["detail"]
+    plain = client.post(
+        "/api/v1/jobs",
+        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
+        headers=curator.headers,
+    ).json()
+    r = client.get(f"/api/v1/jobs/{plain['id']}/files/tree.ply", headers=curator.headers)
+    assert r.status_code == 404 and "export" in r.json()["detail"]

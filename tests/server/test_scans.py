@@ -190,6 +190,10 @@ def test_delete_scan(client: TestClient, curator: Account, synthetic_ply: Path) 
     (scan,) = upload(client, curator, int(project["id"]), synthetic_ply)
     assert client.delete(f"/api/v1/scans/{scan['id']}", headers=curator.headers).status_code == 204
     assert client.get(f"/api/v1/scans/{scan['id']}", headers=curator.headers).status_code == 404
+    # the queued ingest job stays in the history, failed, without the scan
+    job = client.get(f"/api/v1/jobs/{scan['ingest_job_id']}", headers=curator.headers).json()
+    assert job["status"] == "failed" and job["error"] == "the scan was deleted"
+    assert job["scan_id"] is None and job["finished_at"] is not None
 
 
 def test_database_fixture_is_real(database: Database, database_url: str) -> None:

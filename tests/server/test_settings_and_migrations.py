@@ -10,11 +10,12 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
-from server.db import Base
-from server.db.migrate import current_revision, upgrade
+from server.db import Base, utcnow
+from server.db.migrate import alembic_config, current_revision, upgrade
 from server.db.session import create_db_engine
 from server.settings import Settings
 
@@ -73,7 +74,7 @@ def test_migrations_match_the_models(kind: str, tmp_path: Path) -> None:
         try:
             upgrade(engine)
             upgrade(engine)  # idempotent
-            assert current_revision(engine) == "0001"
+            assert current_revision(engine) == "0002"
             with engine.connect() as conn:
                 diff = compare_metadata(
                     MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata
@@ -81,6 +82,44 @@ def test_migrations_match_the_models(kind: str, tmp_path: Path) -> None:
             assert diff == []
             names = set(sa.inspect(engine).get_table_names())
             assert set(Base.metadata.tables) <= names
+        finally:
+            engine.dispose()
+
+
+@pytest.mark.parametrize("kind", BACKENDS)
+def test_migration_0002_keeps_rows_and_job_history(kind: str, tmp_path: Path) -> None:
+    """0001 with data -> 0002: rows survive the (batch) table copy, a deleted scan's job stays
+    with scan_id NULL, the guideline column exists; and 0002 downgrades."""
+    with fresh_database(kind, tmp_path) as url:
+        engine = create_db_engine(url)
+        try:
+            upgrade(engine, "0001")
+            with engine.begin() as conn:
+                conn.execute(sa.text(
+                    "INSERT INTO projects (id, name, description, class_schema, grid, features, "
+                    "maps, created_at) VALUES (1, 'p', '', '{}', '{}', '{}', '{}', :t)"
+                ), {"t": utcnow()})  # fmt: skip
+                conn.execute(sa.text(
+                    "INSERT INTO scans (id, project_id, name, source_name, source_format, "
+                    "source_sha256, source_bytes, source_index, status, stats, head_version, "
+                    "labelled_fraction, verified_fraction, created_at) VALUES (1, 1, 's', 's.ply',"
+                    " 'ply', :sha, 1, 0, 'ready', '{}', 0, 0, 0, :t)"
+                ), {"sha": "0" * 64, "t": utcnow()})  # fmt: skip
+                conn.execute(sa.text(
+                    "INSERT INTO jobs (id, type, status, payload, progress, message, log, result,"
+                    " project_id, scan_id, cancel_requested, attempts, created_at) VALUES (7, "
+                    "'ingest', 'succeeded', '{}', 1, '', '', '{}', 1, 1, false, 1, :t)"
+                ), {"t": utcnow()})  # fmt: skip
+            upgrade(engine)
+            with engine.begin() as conn:
+                conn.execute(sa.text("DELETE FROM scans WHERE id = 1"))
+                row = conn.execute(sa.text("SELECT scan_id, parent_id FROM jobs WHERE id = 7"))
+                assert row.one() == (None, None)
+                assert conn.execute(sa.text("SELECT guideline FROM projects")).scalar() is None
+            command.downgrade(alembic_config(engine), "0001")
+            assert current_revision(engine) == "0001"
+            upgrade(engine)
+            assert current_revision(engine) == "0002"
         finally:
             engine.dispose()
 
@@ -102,7 +141,7 @@ def run_cli(*args: str, data: Path) -> subprocess.CompletedProcess[str]:
 def test_cli_db_and_users(tmp_path: Path) -> None:
     data = tmp_path / "data"
     up = run_cli("db", "upgrade", data=data)
-    assert up.returncode == 0 and "0001" in up.stdout
+    assert up.returncode == 0 and "0002" in up.stdout
     made = run_cli("users", "add", "ana", "--role", "curator", data=data)
     assert made.returncode == 0 and "password:" in made.stdout  # generated and shown once
     again = run_cli(

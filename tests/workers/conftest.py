@@ -13,11 +13,10 @@ own queue, so tests never see each other's jobs, versions or review items.
 from __future__ import annotations
 
 import os
-import secrets
 import time
 import uuid
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -47,13 +46,13 @@ from server.services import users as users_service
 from server.settings import Settings
 from spherelabel.review import ReviewParams
 from spherelabel.scan import UNLABELLED
+from tests.conftest import fresh_database as shared_fresh_database
 from tests.conftest import need_service
 from workers.config import WorkerConfig
 from workers.context import WorkerContext
 from workers.dispatch import run_job
 from workers.queue import build_huey
 
-PG_ADMIN_URL = "postgresql://postgres@127.0.0.1:5432/test"
 GRID = {"step_v_deg": 1.0, "step_h_deg": 1.0}
 FEATURES = {"radius": 0.5, "max_neighbors": 20}
 STACKS = ["IRZ", "N3", "CAP"]
@@ -73,22 +72,11 @@ def unique(prefix: str) -> str:
     return f"{prefix}-{uuid.uuid4().hex[:10]}"
 
 
-@contextmanager
-def fresh_database(backend: str, folder: Path) -> Iterator[str]:
-    if backend == "embedded":
-        yield f"sqlite:///{folder / 'test.db'}"
-        return
-    need_service("PostgreSQL", 5432)
-    import psycopg
-
-    name = f"sl_wtest_{secrets.token_hex(6)}"
-    with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    try:
-        yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
-    finally:
-        with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
-            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+def fresh_database(backend: str, folder: Path) -> AbstractContextManager[str]:
+    """A scratch database of the worker backend: embedded SQLite or the PostgreSQL service."""
+    return shared_fresh_database(
+        "sqlite" if backend == "embedded" else "postgresql", folder, prefix="sl_wtest"
+    )
 
 
 def queue_url(backend: str, folder: Path) -> str:
