@@ -172,7 +172,11 @@ class JobRun:
             self._last_report = now
             with self.ctx.db.session_factory() as session:
                 if jobs_service.report_progress(
-                    session, job_id=self.job_id, fraction=fraction, message=message
+                    session,
+                    job_id=self.job_id,
+                    fraction=fraction,
+                    message=message,
+                    worker=self.worker,
                 ):
                     self.cancelled.set()
             self.check()
@@ -200,6 +204,7 @@ class JobRun:
                 message=message,
                 result=result,
                 error=error,
+                worker=self.worker,
             )
 
     def requeue(self, why: str) -> bool:

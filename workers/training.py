@@ -22,16 +22,16 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import sqlalchemy as sa
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 from sqlalchemy.orm import Session
 
 from models.dataset import ScanSample
 from server.db import Job, JobStatus, JobType, ModelVersion, Project, Scan, utcnow
 from server.db.session import begin_write
-from server.schemas.jobs import TrainPayload
+from server.schemas.jobs import TrainOptions, TrainPayload
 from server.services import jobs as jobs_service
 from server.services import projects as projects_service
 
@@ -43,36 +43,6 @@ from .samples import human_version, labelled_sample, project_scans
 
 DEFAULT_MEMBERS = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
 DEFAULT_STACK = "IRZ_N3_CAP"
-
-
-class TrainOptions(BaseModel):
-    """``options`` of a train job (all optional)."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    member_names: list[str] | None = Field(
-        default=None, min_length=1, max_length=32, description="registry names; sets the count"
-    )
-    stack: str | None = Field(default=None, description="default: the base version's, IRZ_N3_CAP")
-    val_fraction: float = Field(default=0.2, ge=0, lt=1)
-    patience: int = Field(default=5, ge=1)
-    lr: float = Field(default=1e-3, gt=0)
-    batch_size: int = Field(default=5, ge=2)
-    n_tiles: int = Field(default=5, ge=1)
-    buffer: int = Field(default=32, ge=0)
-    fusion: Literal["multi", "early"] = "multi"
-    seed: int = 0
-    warm_start: bool = Field(default=True, description="from the base or the active version")
-    pseudo_labels: bool = Field(
-        default=False, description="fill unlabelled pixels with the base version's pseudo-labels"
-    )
-    pseudo_threshold: float = Field(default=0.9, ge=0, le=1)
-    pseudo_weight: float = Field(default=0.3, ge=0, le=1)
-    promote: Literal["if_not_worse", "always", "never"] = "if_not_worse"
-    tolerance: float = Field(
-        default=0.0, ge=0, le=1, description="promote if val mIoU >= active's - tolerance"
-    )
-    refresh: bool = Field(default=True, description="after a promotion, predict again")
 
 
 class MemberPayload(BaseModel):

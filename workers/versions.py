@@ -2,8 +2,9 @@
 
 1. The new ensemble and the active one are scored on the plan's validation scans (human labels
    only) with ``workers.ensemble.score``.
-2. The version is registered under the parent job's id (the idempotency key): a second join of the
-   same job finds it and goes on from the stored decision instead of creating another.
+2. The version is registered under the parent job's id (the idempotency key, a unique index):
+   a second join of the same job finds it and goes on from the stored decision instead of
+   creating another (``models_service.register_model_version(job_id=...)``).
 3. Promotion (``options.promote``): ``if_not_worse`` makes it active when its validation mIoU
    (without Void) is at least the active version's minus ``tolerance``, or when there is no active
    version; else it stays a candidate. Without validation scans there is nothing to compare, so it
@@ -18,7 +19,6 @@ from __future__ import annotations
 from typing import Any
 
 import sqlalchemy as sa
-from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from server.db import Job, JobType, ModelStatus, ModelVersion, Project, Scan
@@ -66,14 +66,18 @@ def join(run: JobRun, job: Job) -> Outcome:
     if existing is None:
         metrics = _evaluate(run, member_rows, val, active, opts)
         with ctx.db.session_factory() as session:
-            version, created = register_once(
-                session,
-                parent_id=job.id,
-                project_id=project.id,
-                members=member_rows,
-                metrics=metrics,
-                recipe={k: plan[k] for k in ("stack", "params", "options", "train", "val")},
-            )
+            try:
+                version = models_service.register_model_version(
+                    session,
+                    project_id=project.id,
+                    members=member_rows,
+                    metrics=metrics,
+                    recipe={k: plan[k] for k in ("stack", "params", "options", "train", "val")},
+                    name=f"train job {job.id}",
+                    job_id=job.id,
+                )
+            except Conflict as exc:
+                raise JobFailed(str(exc)) from None
         run.log(f"registered model version {version.version}: {metrics['decision']}")
     else:
         version = existing
@@ -153,47 +157,6 @@ def _decide(
     if new >= old - opts.tolerance:
         return True, f"promoted: val mIoU {new:.4f} vs {old:.4f} of version {active.version}"
     return False, f"kept as candidate: val mIoU {new:.4f} < {old:.4f} of version {active.version}"
-
-
-def register_once(
-    session: Session,
-    *,
-    parent_id: int,
-    project_id: int,
-    members: list[dict[str, Any]],
-    metrics: dict[str, Any],
-    recipe: dict[str, Any],
-) -> tuple[ModelVersion, bool]:
-    """The candidate version of train job ``parent_id``: (row, created). Holding the job's row
-    lock, an existing version of the job is returned instead of numbering a second one."""
-    for _ in range(5):
-        lock_job(session, parent_id)
-        existing = session.scalar(sa.select(ModelVersion).where(ModelVersion.job_id == parent_id))
-        if existing is not None:
-            session.commit()
-            return existing, False
-        newest = session.scalar(
-            sa.select(sa.func.max(ModelVersion.version)).where(
-                ModelVersion.project_id == project_id
-            )
-        )
-        row = ModelVersion(
-            project_id=project_id,
-            version=(newest or 0) + 1,
-            name=f"train job {parent_id}",
-            status=ModelStatus.candidate,
-            members=members,
-            metrics=metrics,
-            recipe=recipe,
-            job_id=parent_id,
-        )
-        session.add(row)
-        try:
-            session.commit()
-            return row, True
-        except IntegrityError:  # another job of the project took the number: count again
-            session.rollback()
-    raise JobFailed(f"could not number a new model version of project {project_id}")
 
 
 def _promote(session: Session, model_id: int) -> None:
