@@ -22,6 +22,7 @@ COMMAND_MODULES: list[str] = [
     "models.cli",
     "models.experiments_cli",
     "server.cli",
+    "server.report_cli",
     "spherelabel.cli.frontend_bench",
     "spherelabel.cli.io_commands",
     "spherelabel.cli.project",

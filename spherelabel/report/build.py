@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -25,7 +25,7 @@ from ..schemas import ClassSchema
 from .dataset import ROUGHNESS, PixelDensity, class_counts, pixel_density, roughness
 from .evaluation import Evaluation
 from .sections import render_page
-from .source import ReportSource, ScanRecord
+from .source import Missing, ReportSource, ScanRecord
 
 
 class ReportParams(BaseModel):
@@ -59,6 +59,7 @@ class Collected:
     histogram_before: dict[str, int] = field(default_factory=dict)
     histogram_after: dict[str, int] = field(default_factory=dict)
     refined_scans: int = 0
+    hints: dict[str, str] = field(default_factory=dict)  # ReportSource.missing of each input
 
 
 def _add(total: np.ndarray | None, counts: np.ndarray) -> np.ndarray:
@@ -121,7 +122,7 @@ def _collect_scan(c: Collected, rec: ScanRecord, source: ReportSource, p: Report
 def collect(
     source: ReportSource, params: ReportParams, progress: ProgressFn = no_progress
 ) -> Collected:
-    c = Collected(source.schema)
+    c = Collected(source.schema, hints={k: source.missing(k) for k in get_args(Missing)})
     for i, rec in enumerate(source.scans()):
         _collect_scan(c, rec, source, params)
         progress(0.8 * (i + 1) / (i + 2), f"read {rec.name}")

@@ -21,7 +21,7 @@ def segmentation_section(
         page.add(
             "segmentation",
             "Segmentation quality",
-            paragraph("No predictions: pass --pred DIR (`spherelabel predict` output).", note=True),
+            paragraph(c.hints["pred"], note=True),
         )
         return {}, {}
     res = ev.result(calibration_bins=15)
@@ -125,9 +125,7 @@ def refinement_section(page: Page, c: Collected, img: Path) -> dict[str, Any]:
         page.add(
             "refinement",
             "3D refinement",
-            paragraph(
-                "No refined labels: pass --refined DIR (`spherelabel export` output).", note=True
-            ),
+            paragraph(c.hints["refined"], note=True),
         )
         return {}
     names = [

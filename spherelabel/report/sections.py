@@ -209,7 +209,7 @@ def _correlation(page: Page, c: Collected, img: Path) -> dict[str, Any]:
         page.add(
             "correlation",
             "Feature correlation",
-            paragraph("No correlation.json in the projected folders.", note=True),
+            paragraph(c.hints["correlation"], note=True),
         )
         return {}
     channels, mats = max(c.correlation.items(), key=lambda kv: len(kv[1]))
@@ -242,17 +242,9 @@ def _correlation(page: Page, c: Collected, img: Path) -> dict[str, Any]:
     return {"channels": list(channels), "matrix": mean.tolist(), "scans": len(mats)}
 
 
-def _effort(page: Page, events: Sequence[EffortEvent], img: Path) -> dict[str, Any]:
+def _effort(page: Page, events: Sequence[EffortEvent], img: Path, hint: str) -> dict[str, Any]:
     if not events:
-        page.add(
-            "effort",
-            "Annotation effort",
-            paragraph(
-                "No annotation events: pass --events FILE (a JSON or CSV export of "
-                "the annotation events).",
-                note=True,
-            ),
-        )
+        page.add("effort", "Annotation effort", paragraph(hint, note=True))
         return {}
     per_scan, per_user = summarise(events, "scan"), summarise(events, "user")
     head = ["events", "pixels painted", "active time (min)", "pixels per active minute"]
@@ -305,7 +297,7 @@ def render_page(
         numbers["calibration"] = calibration_section(page, res, img)
     else:
         for anchor, title in SECTIONS[4:6]:
-            page.add(anchor, title, paragraph("No predictions: pass --pred DIR.", note=True))
+            page.add(anchor, title, paragraph(c.hints["pred"], note=True))
     numbers["refinement"] = refinement_section(page, c, img)
-    numbers["effort"] = _effort(page, events, img)
+    numbers["effort"] = _effort(page, events, img, c.hints["events"])
     return page, numbers

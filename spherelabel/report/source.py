@@ -1,4 +1,4 @@
-"""Where a report's inputs come from: a ``ReportSource``; folders now, a server project later.
+"""Where a report's inputs come from: a ``ReportSource`` (folders, or a server project).
 
 ``build_report`` only talks to the ``ReportSource`` protocol: the scans (projected arrays, ground
 truth, predictions, refined masks and Stage-3 summaries), their points when the scan files can be
@@ -10,18 +10,20 @@ read, and the annotation events. ``FolderSource`` reads the folders the CLI writ
 - ``refined``: ``spherelabel export`` output, ``<scan>_refined.png`` and ``<scan>_stage3.json``;
 - ``events``: an export of the annotation events (JSON or CSV, see ``effort.read_events``).
 
-A server project (``spherelabel report --project NAME``, later work) plugs in as another
-implementation of the protocol built in ``server``/``workers`` from the database (scans, label
-versions, ``annotation_events``) and the storage layer; ``spherelabel`` itself never imports them.
+A server project (``spherelabel report --project NAME``) is another implementation, built in
+``server.report_source`` from the database and the storage layer. ``spherelabel`` never imports
+``server``: the server's CLI module registers a factory here (``register_project_source``) when
+the console script composes its commands, and ``open_project_source`` calls it.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -68,6 +70,10 @@ class ScanRecord:
     refined: Refined | None
 
 
+Missing = Literal["pred", "refined", "events", "correlation"]
+"""Inputs whose absence a section reports (``ReportSource.missing`` says what to do)."""
+
+
 class ReportSource(Protocol):
     """What ``build_report`` reads; see the module docstring."""
 
@@ -88,6 +94,41 @@ class ReportSource(Protocol):
     def describe(self) -> dict[str, str]:
         """Where the inputs came from (shown in the report)."""
         ...
+
+    def missing(self, what: Missing) -> str:
+        """What to do when the report has no ``what`` (shown in place of that section)."""
+        ...
+
+
+ProjectSourceFactory = Callable[[str, Path | None, bool], AbstractContextManager[ReportSource]]
+"""(project name, data dir or None for the configured one, read points) -> an open source."""
+
+_project_sources: list[ProjectSourceFactory] = []
+
+
+def register_project_source(factory: ProjectSourceFactory) -> None:
+    """Install the factory of ``--project`` sources (the server's CLI module calls this)."""
+    _project_sources[:] = [factory]
+
+
+def open_project_source(
+    name: str, data_dir: Path | None, *, read_points: bool = True
+) -> AbstractContextManager[ReportSource]:
+    """The registered project source for ``name``; ConfigError when no server is installed."""
+    if not _project_sources:
+        raise ConfigError(
+            "--project needs the SphereLabel server package, which is not installed",
+            hint="report on folders with --data instead",
+        )
+    return _project_sources[0](name, data_dir, read_points)
+
+
+FOLDER_HINTS: dict[Missing, str] = {
+    "pred": "No predictions: pass --pred DIR (`spherelabel predict` output).",
+    "refined": "No refined labels: pass --refined DIR (`spherelabel export` output).",
+    "events": "No annotation events: pass --events FILE (a JSON or CSV export of the events).",
+    "correlation": "No correlation.json in the projected folders.",
+}
 
 
 def _npy(path: Path) -> np.ndarray | None:
@@ -150,6 +191,9 @@ class FolderSource:
         if self.events_path is not None:
             out["events"] = str(self.events_path)
         return out
+
+    def missing(self, what: Missing) -> str:
+        return FOLDER_HINTS[what]
 
     def scans(self) -> Iterator[ScanRecord]:
         for folder in self._folders:
