@@ -22,6 +22,7 @@ import { Minimap } from "../annotate/minimap.js";
 import { showConflict, offerDraft } from "../annotate/panels.js";
 import { attachCanvas } from "../annotate/canvas.js";
 import { mountGuideline } from "../annotate/guideline.js";
+import { linkViewer } from "../annotate/link.js";
 
 /** @typedef {"pseudo"|"mi"|"entropy"|"labels"|"error"|"diff"} OverlayId */
 /** @type {Array<{id: OverlayId, label: string, key: string, opacity: number, visible: boolean, live?: boolean}>} */
@@ -440,11 +441,19 @@ export async function mount(root, { id, query }) {
       } }, "Mark corrected"));
   }
 
+  // 2D <-> 3D: regions to the viewer, pixels picked in the viewer centre the canvas
+  const link = linkViewer({ scanId: id, H, W,
+    visible: () => { const [r0, c0] = vp.toGrid(0, 0), [r1, c1] = vp.toGrid(screen.width, screen.height); return { row0: r0, col0: c0, row1: r1, col1: c1 }; },
+    centre: (r, c) => { vp.centreOn(r, c, screen.width, screen.height); renderer.request(vp); drawOverlay(); scheduleMinimap(); } });
+  viewer.after(link.button);
+  if (reviewId && region) link.sendRegion(region, "review");
+
   const onLeave = () => session.close();
   window.addEventListener("pagehide", onLeave);
   return {
     unmount: () => {
       window.removeEventListener("pagehide", onLeave);
+      link.stop();
       canvasCtl.detach();
       session.close();
       clearTimeout(minimapTimer);
