@@ -92,7 +92,7 @@ def save_mask(
     shape = service.require_ready(scan)
     schema = scan.project.class_schema
     data = mask.file.read()
-    arr = service.decode_mask(data, shape=shape, num_classes=len(schema["classes"]))
+    arr, counts = service.decode_mask(data, shape=shape, num_classes=len(schema["classes"]))
     ver = None if verified is None else service.decode_verified(verified.file.read(), shape=shape)
     edit = None
     if tool is not None or active_seconds is not None:
@@ -109,6 +109,7 @@ def save_mask(
         message=message,
         edit=edit,
         mask_png=service.storable_png(data),
+        counts=counts,
     )
     return _with_etag(response, row)
 

@@ -155,6 +155,7 @@ class JobRead(BaseModel):
     error: str | None
     project_id: int | None
     scan_id: int | None
+    parent_id: int | None = Field(description="an ensemble member's train job")
     created_by_id: int | None
     cancel_requested: bool
     attempts: int

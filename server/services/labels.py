@@ -93,11 +93,14 @@ def _open_png(data: bytes, shape: tuple[int, int], what: str) -> tuple[np.ndarra
         raise Invalid(f"the {what} is not a readable PNG: {exc}", code="corrupt_file") from None
 
 
-def decode_mask(data: bytes, *, shape: tuple[int, int], num_classes: int) -> np.ndarray:
-    """(H, W) uint8 class ids from a PNG; unknown ids (not 0..K-1, not 255) -> 422."""
+def decode_mask(
+    data: bytes, *, shape: tuple[int, int], num_classes: int
+) -> tuple[np.ndarray, list[int]]:
+    """(H, W) uint8 class ids from a PNG and their 256-bin histogram; unknown ids (not 0..K-1,
+    not 255) -> 422."""
     mask, counts = _open_png(data, shape, "mask")
     _check_ids(counts, num_classes)
-    return mask
+    return mask, counts
 
 
 def storable_png(data: bytes) -> bytes | None:
@@ -281,6 +284,7 @@ def save_version(
     model_version_id: int | None = None,
     edit: Edit | None = None,
     mask_png: bytes | None = None,
+    counts: list[int] | None = None,
 ) -> LabelVersion:
     """Append version ``base_version + 1``; StaleVersion (409) if the head moved meanwhile.
 
@@ -288,6 +292,7 @@ def save_version(
         mask: (H, W) uint8 class ids, 255 = unlabelled (already validated).
         verified: (H, W) bool pixels a person checked; None keeps the base version's.
         mask_png: ``mask`` already encoded as an 8-bit grey PNG (``storable_png``), stored as is.
+        counts: the 256-bin histogram of ``mask`` if the caller has it (``decode_mask``).
     """
     shape = require_ready(scan)
     if base_version != scan.head_version:
@@ -305,7 +310,7 @@ def save_version(
     else:
         verified_sha = storage.put_bytes(encode_png(verified.astype(np.uint8))).sha256
         n_verified = int(np.count_nonzero(valid & verified))
-    counts = class_counts(mask)
+    counts = class_counts(mask) if counts is None else counts
     changed = None
     if edit is not None:
         before = _recent.get(storage, base_row) if base_row else empty_mask(storage, session, scan)

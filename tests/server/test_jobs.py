@@ -256,6 +256,8 @@ def test_member_jobs_point_at_their_parent(client: TestClient, curator: Account)
         s.commit()
         assert child.parent_id == parent["id"]
         assert s.get(Job, parent["id"]).parent_id is None  # type: ignore[union-attr]
+    got = client.get(f"/api/v1/jobs/{child.id}", headers=curator.headers).json()
+    assert got["parent_id"] == parent["id"] and parent["parent_id"] is None
 
 
 def test_a_version_is_registered_once_per_job(client: TestClient, curator: Account) -> None:
