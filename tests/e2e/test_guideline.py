@@ -36,7 +36,7 @@ def _route_exists(seeded: Seeded) -> None:
 def _open_annotate(page: Any, seeded: Seeded) -> None:
     page.goto(f"{seeded.server.url}/#/scan/{seeded.scan['id']}")
     page.wait_for_selector("#view[data-view=annotate]")
-    page.wait_for_selector("#guideline-panel #guideline-body")
+    page.wait_for_selector("#guideline-panel #guideline-body", state="attached")
 
 
 def test_curator_edits_annotator_reads(seeded: Seeded, browser: Any) -> None:
@@ -70,12 +70,13 @@ def test_curator_edits_annotator_reads(seeded: Seeded, browser: Any) -> None:
     assert body.locator("img, script").count() == 0
     assert "<img src=x" in body.inner_text()
     assert page.evaluate("window.__pwned") is None
-    assert page.locator("#guideline-edit").is_hidden()
+    assert page.locator("#guideline-edit, #guideline-text").count() == 0  # no edit box
 
     # collapsed stays collapsed on the next visit (per project, in localStorage)
     page.click("#guideline-panel > summary")
     assert page.evaluate("document.getElementById('guideline-panel').open") is False
-    _open_annotate(page, seeded)
+    page.reload()
+    page.wait_for_selector("#guideline-panel #guideline-body", state="attached")
     assert page.evaluate("document.getElementById('guideline-panel').open") is False
     ctx.close()
 

@@ -125,7 +125,7 @@ export async function mountGuideline(holder, projectId, user) {
   const canEdit = user.role === "curator" || user.role === "admin";
   const body = h("div", { id: "guideline-body", class: "guideline-body" });
   const stamp = h("p", { class: "muted small", id: "guideline-updated" });
-  const editBtn = h("button", { id: "guideline-edit", class: "ghost", hidden: !canEdit, onclick: () => edit() }, "Edit");
+  const editBtn = h("button", { id: "guideline-edit", class: "ghost", onclick: () => edit() }, "Edit");
   const text = h("textarea", { id: "guideline-text", rows: 14, "aria-label": "Guideline (markdown)", spellcheck: "true" });
   const saveBtn = h("button", { id: "guideline-save", class: "primary", onclick: () => save() }, "Save guideline");
   const cancelBtn = h("button", { id: "guideline-cancel", onclick: () => show() }, "Cancel");
@@ -133,7 +133,7 @@ export async function mountGuideline(holder, projectId, user) {
     h("p", { class: "muted small" }, "Markdown: # headings, - lists, | tables |, **bold**, *italic*, `code`, [links](https://…). HTML is shown as text."),
     h("div", { class: "buttons" }, saveBtn, cancelBtn));
   const summary = h("summary", {}, h("h3", {}, "Guideline"));
-  holder.replaceChildren(summary, body, stamp, editBtn, editor);
+  holder.replaceChildren(...[summary, body, stamp, canEdit ? editBtn : null, canEdit ? editor : null].filter((n) => n !== null));
   holder.id = "guideline-panel";
   holder.open = (localStorage.getItem(`${OPEN_KEY}.${projectId}`) ?? "1") === "1";
   holder.addEventListener("toggle", () => localStorage.setItem(`${OPEN_KEY}.${projectId}`, holder.open ? "1" : "0"));
@@ -143,7 +143,7 @@ export async function mountGuideline(holder, projectId, user) {
     stamp.textContent = doc.updated_at ? `Updated ${new Date(doc.updated_at).toLocaleString()}` : "";
     editor.hidden = true;
     body.hidden = false;
-    editBtn.hidden = !canEdit;
+    editBtn.hidden = false;
   }
   function edit() {
     text.value = doc.markdown;
