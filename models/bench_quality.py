@@ -12,7 +12,9 @@ is a constant predictor (the training set's most frequent class), measured on th
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -35,15 +37,27 @@ def register_bench(bench_subparsers: Any) -> None:
     p.add_argument("--dataset", default="synthetic,kitti", help="synthetic, kitti or both")
     p.add_argument("--members", default=",".join(DEMO_ENSEMBLE), metavar="A,B,C")
     p.add_argument("--stack", default="IRZ_N3", help="feature stack")
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=1, help="torch threads per process (1)")
+    p.add_argument("--jobs", type=int, default=2, help="members trained at once (2 processes)")
     p.add_argument("--epochs", type=int, default=25)
+    p.add_argument(
+        "--budget-s",
+        type=float,
+        default=900.0,
+        help="wall-clock budget of the synthetic training phase: no epoch starts after it",
+    )
     p.add_argument("--patience", type=int, default=5)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--step", type=float, default=0.5, help="synthetic grid step (degrees)")
     p.add_argument("--scans", default="8,2,4", help="synthetic train,val,test scan counts")
     p.add_argument("--kitti-epochs", type=int, default=40)
+    p.add_argument("--kitti-budget-s", type=float, default=300.0)
     p.add_argument("--kitti-dir", type=Path, default=KITTI_DIR)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--previous", type=Path, metavar="FILE", help="an earlier --json of this bench to compare"
+    )
+    p.add_argument("--doc", type=Path, help="markdown file to append to (docs/benchmarks.md)")
     p.set_defaults(func=run)
 
 
@@ -104,6 +118,107 @@ def _evaluate(stats: list[Any], samples: list[Any], schema: Any, baseline: int) 
     return out
 
 
+def _train_one(
+    name: str,
+    train: list[Any],
+    val: list[Any],
+    schema_name: str,
+    stack: str,
+    params: dict[str, Any],
+    deadline: float,
+    threads: int,
+    out: str,
+    label: str,
+) -> dict[str, Any]:
+    """One member in a worker process: trained until early stopping, ``epochs`` or the bench's
+    wall-clock ``deadline`` (time.time()), its best checkpoint written to ``out``."""
+    import torch
+
+    from spherelabel.schemas import load_schema
+
+    from .train import TrainParams, train_member
+
+    torch.set_num_threads(threads)
+    t0 = time.perf_counter()
+    budget = max(deadline - time.time(), 1.0)
+
+    def show(e: Any) -> None:
+        text = f"{label} {name} epoch {e.epoch}: loss {e.train_loss:.4f}, score {e.score:.4f}"
+        print(f"bench ensemble-quality: {text} ({e.seconds:.0f} s)", file=sys.stderr, flush=True)
+
+    r = train_member(
+        name,
+        train,
+        val,
+        schema=load_schema(schema_name),
+        stack=stack,
+        params=TrainParams(**params, time_budget_s=budget),
+        on_epoch=show,
+        out=out,
+    )
+    return {
+        "train_s": time.perf_counter() - t0,
+        "epochs": len(r.history),
+        "best_epoch": r.best_epoch,
+        "budget_s": round(budget, 1),
+    }
+
+
+def _train_members(
+    label: str,
+    train: list[Any],
+    val: list[Any],
+    *,
+    schema: Any,
+    args: argparse.Namespace,
+    epochs: int,
+    tiles: Any,
+    budget_s: float,
+) -> tuple[list[Any], dict[str, Any], float]:
+    """Members trained ``args.jobs`` at a time in spawned processes of ``args.threads`` torch
+    threads each (members are independent); (loaded members, timings, wall seconds)."""
+    import multiprocessing
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .checkpoint import load_checkpoint
+
+    names = parse_member_list(args.members)
+    params = {
+        "epochs": epochs,
+        "patience": args.patience,
+        "lr": args.lr,
+        "tiles": tiles,
+        "seed": args.seed,
+        "device": "cpu",
+    }
+    t0 = time.perf_counter()
+    deadline = time.time() + budget_s
+    with tempfile.TemporaryDirectory() as tmp:
+        outs = [str(Path(tmp) / f"{n}.pt") for n in names]
+        pool = ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn"))
+        with pool:
+            futures = [
+                pool.submit(
+                    _train_one,
+                    n,
+                    train,
+                    val,
+                    schema.name,
+                    args.stack,
+                    params,
+                    deadline,
+                    args.threads,
+                    out,
+                    label,
+                )
+                for n, out in zip(names, outs, strict=True)
+            ]
+            timing = {n: f.result() for n, f in zip(names, futures, strict=True)}
+        members = [load_checkpoint(out) for out in outs]
+    return members, timing, time.perf_counter() - t0
+
+
 def _experiment(
     name: str,
     train: list[Any],
@@ -114,41 +229,16 @@ def _experiment(
     args: argparse.Namespace,
     epochs: int,
     tiles: Any,
+    budget_s: float,
 ) -> dict[str, Any]:
     import torch
 
-    from .checkpoint import LoadedMember
     from .infer import predict_sample
-    from .train import TrainParams, train_member
 
     names = parse_member_list(args.members)
-    params = TrainParams(
-        epochs=epochs,
-        patience=args.patience,
-        lr=args.lr,
-        tiles=tiles,
-        seed=args.seed,
-        device="cpu",
+    members, timing, train_wall = _train_members(
+        name, train, val, schema=schema, args=args, epochs=epochs, tiles=tiles, budget_s=budget_s
     )
-    members, timing = [], {}
-    for n in names:
-        t0 = time.perf_counter()
-
-        def show(e: Any, n: str = n) -> None:
-            text = f"{name} {n} epoch {e.epoch}: loss {e.train_loss:.4f}, score {e.score:.4f}"
-            print(
-                f"bench ensemble-quality: {text} ({e.seconds:.0f} s)", file=sys.stderr, flush=True
-            )
-
-        r = train_member(
-            n, train, val, schema=schema, stack=args.stack, params=params, on_epoch=show
-        )
-        timing[n] = {
-            "train_s": time.perf_counter() - t0,
-            "epochs": len(r.history),
-            "best_epoch": r.best_epoch,
-        }
-        members.append(LoadedMember(r.model, r.meta))
     t0 = time.perf_counter()
     stats = [predict_sample(members, s, device=torch.device("cpu")) for s in test]
     predict_s = (time.perf_counter() - t0) / len(test)
@@ -167,6 +257,7 @@ def _experiment(
         "val": [s.name for s in val],
         "test": [s.name for s in test],
         "members": timing,
+        "train_wall_s": train_wall,
         "predict_s_per_scan": predict_s,
         "scores": scores,
     }
@@ -207,6 +298,7 @@ def _synthetic(args: argparse.Namespace) -> dict[str, Any]:
         args=args,
         epochs=args.epochs,
         tiles=TileParams(),
+        budget_s=args.budget_s,
     )
     res["prepare_s"] = prep
     return res
@@ -242,26 +334,49 @@ def _kitti(args: argparse.Namespace) -> dict[str, Any]:
         args=args,
         epochs=args.kitti_epochs,
         tiles=TileParams(n_tiles=5, buffer=32),
+        budget_s=args.kitti_budget_s,
     )
     res["prepare_s"] = prep
     return res
 
 
-def _rows(res: dict[str, Any]) -> list[list[Any]]:
+def _rows(res: dict[str, Any], previous: dict[str, Any] | None) -> list[list[Any]]:
+    before = (previous or {}).get(res["key"], {})
     rows = []
     for key, sc in res["scores"].items():
+        member = res["members"].get(key, {})
+        old_train = before.get("members", {}).get(key, {}).get("train_s", "–")
         rows.append(
             [
                 res["dataset"],
                 key,
                 sc["miou_no_void"],
+                before.get("scores", {}).get(key, {}).get("miou_no_void", "–"),
                 sc["oacc"],
                 sc.get("auprc_mi", "–"),
                 sc.get("auprc_entropy", "–"),
-                res["members"].get(key, {}).get("train_s", "–"),
+                f"{member['best_epoch']}/{member['epochs']}" if member else "–",
+                member.get("train_s", "–"),
+                old_train,
             ]
         )
+    wall = before.get("train_wall_s") or sum(
+        m.get("train_s", 0.0) for m in before.get("members", {}).values()
+    )
+    rows.append(
+        [res["dataset"], "training phase (wall)", "", "", "", "", "", "", res["train_wall_s"]]
+        + [wall or "–"]
+    )
     return rows
+
+
+def _before(previous: dict[str, Any] | None) -> str:
+    if previous is None:
+        return "no earlier run given (--previous)"
+    return (
+        f"the run of {previous.get('date', '?')} ({previous.get('jobs', 1)} training process(es) "
+        f"of {previous.get('threads', '?')} thread(s))"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -274,16 +389,37 @@ def run(args: argparse.Namespace) -> int:
     wanted = {d.strip() for d in args.dataset.split(",") if d.strip()}
     if not wanted or wanted - {"synthetic", "kitti"}:
         raise ConfigError(f"--dataset {args.dataset!r}", hint="synthetic, kitti or both")
-    results: dict[str, Any] = {"threads": args.threads, "stack": args.stack, "lr": args.lr}
+    previous = None
+    if args.previous is not None:
+        previous = json.loads(args.previous.read_text())
+        previous = previous.get("results", previous)
+    results: dict[str, Any] = {
+        "threads": args.threads,
+        "jobs": args.jobs,
+        "stack": args.stack,
+        "lr": args.lr,
+        "budget_s": args.budget_s,
+        "kitti_budget_s": args.kitti_budget_s,
+    }
     if "kitti" in wanted:
-        results["kitti"] = _kitti(args)
+        results["kitti"] = {"key": "kitti", **_kitti(args)}
     if "synthetic" in wanted:
-        results["synthetic"] = _synthetic(args)
+        results["synthetic"] = {"key": "synthetic", **_synthetic(args)}
+    if previous is not None:
+        results["previous"] = {
+            key: {
+                "date": previous.get("date"),
+                "scores": {k: v["miou_no_void"] for k, v in previous[key]["scores"].items()},
+                "members": previous[key]["members"],
+            }
+            for key in ("synthetic", "kitti")
+            if key in previous
+        }
     rows: list[list[Any]] = []
     classes: list[str] = []
     for key in ("synthetic", "kitti"):
         if key in results:
-            rows += _rows(results[key])
+            rows += _rows(results[key], previous)
             iou = results[key]["scores"]["ensemble"]["iou"]
             classes.append(
                 f"{results[key]['dataset']}: "
@@ -294,22 +430,31 @@ def run(args: argparse.Namespace) -> int:
             "data",
             "predictor",
             "test mIoU (no Void)",
+            "before",
             "oAcc",
             "AUPRC MI",
             "AUPRC entropy",
+            "best/run epochs",
             "train (s)",
+            "before (s)",
         ],
         rows,
     )
     table += "\n\nEnsemble per-class IoU (test):\n\n" + "\n".join(f"- {c}" for c in classes)
     notes = (
-        f"Demo-size members ({args.members}), stack {args.stack}, random init, CPU, "
-        f"{args.threads} threads, Adam lr {args.lr}, early stopping patience {args.patience} on "
-        "validation mIoU (on training loss for KITTI: one training frame). Synthetic: "
+        f"Demo-size members ({args.members}), stack {args.stack}, random init, CPU, members "
+        f"trained {args.jobs} at a time in separate processes of {args.threads} torch thread(s), "
+        f"Adam lr {args.lr}, at most {args.epochs} epochs ({args.kitti_epochs} for KITTI), early "
+        f"stopping patience {args.patience} on validation mIoU (on training loss for KITTI: one "
+        f"training frame), no epoch started after {args.budget_s:g} s of the synthetic training "
+        f"phase ({args.kitti_budget_s:g} s for KITTI). 'before' = {_before(previous)}. Goal: the "
+        "synthetic training phase <= 20 min on 2 cores. Load average (1 min) at the end: "
+        f"{os.getloadavg()[0]:.2f}. Synthetic: "
         f"{args.scans} train/val/test mangrove scans at {args.step}°. KITTI frames 0 and 1 are "
         "0.1 s apart (nearly the same scene), so its test score is optimistic. 'constant' = the "
         "most frequent training class everywhere (the anchor)."
     )
-    write_results("ensemble-quality", results, table, json_path=args.json, notes=notes)
+    doc = {} if args.doc is None else {"doc": args.doc}
+    write_results("ensemble-quality", results, table, json_path=args.json, notes=notes, **doc)
     print(table)
     return 0

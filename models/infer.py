@@ -150,11 +150,14 @@ def evaluate(
     void_id: int,
     device: torch.device,
     batch_size: int | None = None,
+    probs: list[np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Scores of one member over labelled samples, on pixels with a return (metrics.summary).
 
     Only labelled pixels count (255 ignored); Void pixels are left out because they are Void by
     construction, so ``miou_no_void`` is the score that says how well the member learnt.
+    probs: if given, each labelled sample's (K, H, W) float16 member probabilities are appended
+    (what an ensemble needs to be scored on these samples without running the member again).
     """
     model.eval()
     cm = np.zeros((num_classes, num_classes), dtype=np.int64)
@@ -163,6 +166,8 @@ def evaluate(
             continue
         image = inputs.normalise(s.select(inputs.channels), s.void)
         z = member_logits(model, image, tiles, device=device, batch_size=batch_size)
+        if probs is not None:
+            probs.append(member_probs(z, void_id).numpy().astype(np.float16))
         pred = predict_labels(z, s.void, void_id)
         cm += metrics.confusion_matrix(pred, s.labels, num_classes, mask=~s.void)
     return metrics.summary(cm, void_class=void_id)

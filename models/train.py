@@ -95,9 +95,13 @@ class EpochReport:
 
 @dataclass
 class TrainResult:
+    """The best epoch's model and meta; ``val_probs``: its (K, H, W) float16 probabilities on
+    each labelled validation scan, in order (empty without validation scans)."""
+
     model: nn.Module
     meta: CheckpointMeta
     history: list[EpochReport] = field(default_factory=list)
+    val_probs: list[np.ndarray] = field(default_factory=list)
 
     @property
     def best_epoch(self) -> int:
@@ -168,7 +172,7 @@ def train_member(
     model = build_member(config, encoder_weights=None if warm else encoder_weights)
     if warm is not None:
         _warm_start(model, config, schema, warm, init_from)
-    model.to(device=device, memory_format=torch.channels_last)
+    model.to(device).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=params.lr, weight_decay=params.weight_decay)
     scaler = torch.amp.GradScaler("cuda", enabled=params.amp and device.type == "cuda")
     data = [_prepare(s, inputs, schema.void, params) for s in labelled]
@@ -187,6 +191,7 @@ def train_member(
     )
     history: list[EpochReport] = []
     best_score, best_state, stale = -math.inf, copy.deepcopy(model.state_dict()), 0
+    best_probs: list[np.ndarray] = []
     started = time.perf_counter()
     for epoch in range(1, params.epochs + 1):
         t0 = time.perf_counter()
@@ -194,6 +199,7 @@ def train_member(
         step = scaled(progress, (epoch - 1) / params.epochs, epoch / params.epochs)
         loss = _epoch(model, opt, scaler, data, groups, params, schema.void, device, rng, step)
         scores = None
+        probs: list[np.ndarray] = []
         if val:
             step(1.0, f"{name} epoch {epoch}: validating")
             scores = evaluate(
@@ -204,12 +210,14 @@ def train_member(
                 num_classes=schema.num_classes,
                 void_id=schema.void,
                 device=device,
+                probs=probs,
             )
         score = _score(scores, loss)
         improved = score > best_score or epoch == 1
         if improved:
             best_score, stale = score, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            best_probs = probs
             meta.metrics = {
                 "best_epoch": epoch,
                 "train_loss": loss,
@@ -237,7 +245,7 @@ def train_member(
     ]
     if out is not None:
         save_checkpoint(out, model, meta)
-    return TrainResult(model=model.eval(), meta=meta, history=history)
+    return TrainResult(model=model.eval(), meta=meta, history=history, val_probs=best_probs)
 
 
 def _score(scores: dict[str, Any] | None, loss: float) -> float:

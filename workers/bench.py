@@ -6,16 +6,17 @@ version is trained directly on the ground truth of two scans (one epoch) and mad
 scan then gets a "corrected" human label version: the ground truth inside four of eight azimuth
 sectors, unlabelled elsewhere.
 
-The loop (timed per phase from the job rows): a ``spherelabel worker --concurrency 1`` process
-(started and warmed before) takes a train job — plan, one member job after the other warm-started
-from the active version, the join (scoring against the active version on the validation scans,
-registration, promotion) — and the predict job the promotion queues, which refreshes the
-predictions and the review queue of every scan.
+The loop (timed per phase from the job rows): a ``spherelabel worker --concurrency N`` process
+(default 2 slots of one torch thread each on 2 cores, started and warmed before) takes a train
+job — plan, the member jobs warm-started from the active version (two at a time on two slots),
+the join (scoring against the active version on the validation scans, registration, promotion) —
+and the predict jobs the promotion queues (five scans each), which refresh the predictions and
+the review queue of every scan.
 
-Baseline, same run, same process count: ``models.train.train_member`` called directly for each
-member with the loop's own plan (the same scans, label versions, seeds, warm-start weights and
-parameters), with the worker stopped. The ratio of the members phase to the direct training is the
-queue's overhead on training.
+Baseline, same run: ``models.train.train_member`` called directly for each member, one after the
+other in this process with the same torch threads, with the loop's own plan (the same scans,
+label versions, seeds, warm-start weights and parameters) and the worker stopped. The ratio of
+the members phase to that sum is what the queue's parallel slots gain, net of their overhead.
 """
 
 from __future__ import annotations
@@ -185,8 +186,10 @@ def _first_version(ctx: Any, project_id: int, names: list[str], args: argparse.N
         models_service.promote(session, model_id=row.id)
 
 
-def _start_worker(settings: Any, root: Path, threads: int, stack: ExitStack) -> Path:
-    """A ``spherelabel worker`` process (own process group), once its slot has loaded torch."""
+def _start_worker(
+    settings: Any, root: Path, threads: int, concurrency: int, stack: ExitStack
+) -> Path:
+    """A ``spherelabel worker`` process (own process group), once its slots have loaded torch."""
     log = root / "worker.log"
     env = {k: v for k, v in os.environ.items() if not k.startswith("SPHERELABEL_")}
     env.update(
@@ -198,7 +201,15 @@ def _start_worker(settings: Any, root: Path, threads: int, stack: ExitStack) -> 
     )
     fh = stack.enter_context(log.open("wb"))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "spherelabel.cli.main", "worker", "--concurrency", "1", "-v"],
+        [
+            sys.executable,
+            "-m",
+            "spherelabel.cli.main",
+            "worker",
+            "--concurrency",
+            str(concurrency),
+            "-v",
+        ],
         env=env,
         cwd=root,
         stdout=fh,
@@ -217,7 +228,7 @@ def _start_worker(settings: Any, root: Path, threads: int, stack: ExitStack) -> 
 
     stack.callback(stop)
     deadline = time.monotonic() + 300
-    while b"slot ready" not in log.read_bytes():
+    while log.read_bytes().count(b"slot ready") < concurrency:
         if proc.poll() is not None or time.monotonic() > deadline:
             raise ConfigError("the benchmark's worker did not start", path=log)
         time.sleep(0.2)
@@ -238,20 +249,15 @@ def _wait(ctx: Any, job_id: int, timeout_s: float = 3600) -> Any:
     raise ConfigError(f"job {job_id} did not finish in {timeout_s} s")
 
 
-def _phases(ctx: Any, parent: Any) -> tuple[dict[str, float], list[Any], Any]:
+def _phases(ctx: Any, parent: Any) -> tuple[dict[str, float], list[Any], list[Any]]:
     from server.db import Job
 
     from .training import child_ids
 
     with ctx.db.session_factory() as session:
         members = [session.get(Job, i) for i in child_ids(parent)]
-        predict = (
-            session.get(Job, parent.result["predict_job_id"])
-            if parent.result.get("predict_job_id")
-            else None
-        )
-    if predict is not None:
-        predict = _wait(ctx, predict.id)
+    ids = parent.result.get("predict_job_ids") or [parent.result.get("predict_job_id")]
+    predicts = [_wait(ctx, i) for i in ids if i is not None]
 
     def dt(a: Any, b: Any) -> float:
         return round((b - a).total_seconds(), 2)
@@ -264,12 +270,14 @@ def _phases(ctx: Any, parent: Any) -> tuple[dict[str, float], list[Any], Any]:
         "members (training)": dt(first, last),
         "join (score, register, promote)": dt(last, parent.finished_at),
     }
-    if predict is not None:
-        phases["refresh: queue wait"] = dt(parent.finished_at, predict.started_at)
-        phases["refresh: predictions + review queue"] = dt(predict.started_at, predict.finished_at)
-    end = predict.finished_at if predict is not None else parent.finished_at
+    end = parent.finished_at
+    if predicts:
+        start = min(p.started_at for p in predicts)
+        end = max(p.finished_at for p in predicts)
+        phases["refresh: queue wait"] = dt(parent.finished_at, start)
+        phases[f"refresh: predictions + review queue ({len(predicts)} job(s))"] = dt(start, end)
     phases["loop total"] = dt(parent.created_at, end)
-    return phases, members, predict
+    return phases, members, predicts
 
 
 def _baseline(ctx: Any, parent: Any, args: argparse.Namespace) -> dict[str, float]:
@@ -353,7 +361,9 @@ def run_loop_bench(args: argparse.Namespace) -> int:
         setup = _setup(ctx, root, args, names)
         ctx.close()
         worker_stack = stack.enter_context(ExitStack())
-        _start_worker(settings, settings.data_dir.parent, args.threads, worker_stack)
+        _start_worker(
+            settings, settings.data_dir.parent, args.threads, args.concurrency, worker_stack
+        )
         loads["loop start"] = _load()
         # promote=always: the refresh runs whatever the scores; the comparison is still made
         options = {
@@ -378,7 +388,7 @@ def run_loop_bench(args: argparse.Namespace) -> int:
         parent = _wait(ctx, parent_id)
         if parent.status.value != "succeeded":
             raise ConfigError(f"the loop's train job {parent.status.value}: {parent.message}")
-        phases, members, predict = _phases(ctx, parent)
+        phases, members, predicts = _phases(ctx, parent)
         loads["loop end"] = _load()
         worker_stack.close()  # stop the worker: the baseline has the cores to itself
         direct = _baseline(ctx, parent, args)
@@ -400,7 +410,9 @@ def run_loop_bench(args: argparse.Namespace) -> int:
         "val_miou": _rounded(parent.result.get("val_miou")),
         "active_val_miou": _rounded(parent.result.get("active_val_miou")),
         "version": parent.result.get("version"),
-        "review_items": None if predict is None else predict.result.get("review_items"),
+        "review_items": sum(p.result.get("review_items", 0) for p in predicts)
+        if predicts
+        else None,
         "load_average": loads,
     }
     rows = [[name, s, ""] for name, s in phases.items()]
@@ -413,8 +425,10 @@ def run_loop_bench(args: argparse.Namespace) -> int:
     notes = (
         f"{args.scans} corrected synthetic scans at {args.step}°, members {', '.join(names)} on "
         f"stack {args.stack}, {args.epochs} epoch(s), warm start from the active version, "
-        f"{args.threads} torch threads, one worker process (`spherelabel worker --concurrency 1`, "
-        f"embedded SQLite database and queue). Setup (not in the loop): synthesis "
+        f"{args.threads} torch thread(s) per slot, one worker process "
+        f"(`spherelabel worker --concurrency {args.concurrency}`, embedded SQLite database and "
+        "queue); the baseline trains the members one after the other in one process. Goal: loop "
+        "total <= 300 s. Setup (not in the loop): synthesis "
         f"{setup['synth_s']} s, ingest {setup['ingest_s']} s, first version "
         f"{setup['first_version_s']} s. Result: version {results['version']} (promote=always, "
         f"so the refresh always runs), validation mIoU {results['val_miou']} vs "

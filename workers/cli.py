@@ -55,7 +55,10 @@ def register_bench(bench_subparsers: Any) -> None:
     p.add_argument("--members", default="unet_r18,deeplabv3p_mnv2,segformer_mitb0")
     p.add_argument("--stack", default="IRZ", help="feature stack of the members (default IRZ)")
     p.add_argument("--epochs", type=int, default=2)
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument(
+        "--concurrency", type=int, default=2, help="worker slots (parallel jobs; default 2)"
+    )
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads per slot (default 1)")
     p.add_argument("--work", type=Path, metavar="DIR", help="keep the data here (default: temp)")
     p.add_argument("--no-docs", action="store_true", help="do not append to docs/benchmarks.md")
     p.set_defaults(func=run_bench)

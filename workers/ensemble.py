@@ -8,7 +8,7 @@ several predict jobs in a row, load it once.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -20,6 +20,7 @@ from server.db import ModelStatus, ModelVersion
 from server.storage import Storage
 from spherelabel import metrics
 from spherelabel.progress import ProgressFn, no_progress, scaled
+from spherelabel.schemas import ClassSchema
 
 from .jobrun import JobFailed
 
@@ -80,25 +81,47 @@ def score(
     """Pooled scores of the ensemble's pseudo-labels against the samples' labels, on pixels with
     a point (``metrics.summary``; ``miou_no_void`` is what promotion compares), plus the AUPRC
     of mutual information for finding the errors."""
-    schema = members[0].meta.class_schema
+    labelled = [s for s in samples if s.labels is not None]
+    stats = (
+        predict(members, s, device, scaled(progress, i / len(labelled), (i + 1) / len(labelled)))
+        for i, s in enumerate(labelled)
+    )
+    return score_stats(members[0].meta.class_schema, labelled, stats)
+
+
+def score_probs(
+    schema: ClassSchema, samples: Sequence[ScanSample], probs: Sequence[Sequence[np.ndarray]]
+) -> dict[str, Any]:
+    """``score`` from stored member probabilities: ``probs[i][m]`` is member m's (K, H, W)
+    probabilities on ``samples[i]`` (labelled), as training's validation left them."""
+    from spherelabel.uncertainty import ensemble_stats
+
+    void = 0 if schema.void is None else schema.void
+    stats = (
+        ensemble_stats(np.stack([p.astype(np.float32) for p in member]), s.void, void_class=void)
+        for s, member in zip(samples, probs, strict=True)
+    )
+    return score_stats(schema, samples, stats)
+
+
+def score_stats(
+    schema: ClassSchema, samples: Sequence[ScanSample], stats: Iterable[Any]
+) -> dict[str, Any]:
+    """The scores of ``score`` from one EnsembleStats per labelled sample."""
     k = schema.num_classes
     cm = np.zeros((k, k), dtype=np.int64)
     mi_parts, err_parts = [], []
     per_scan: dict[str, Any] = {}
-    for i, s in enumerate(samples):
-        if s.labels is None:
-            continue
-        stats = predict(
-            members, s, device, scaled(progress, i / len(samples), (i + 1) / len(samples))
-        )
-        one = metrics.confusion_matrix(stats.pseudo_label, s.labels, k, mask=~s.void)
+    for s, st in zip(samples, stats, strict=True):
+        assert s.labels is not None
+        one = metrics.confusion_matrix(st.pseudo_label, s.labels, k, mask=~s.void)
         cm += one
         per_scan[s.name] = metrics.summary(one, void_class=schema.void).get("miou_no_void")
-        errors, valid = metrics.error_mask(stats.pseudo_label, s.labels)
+        errors, valid = metrics.error_mask(st.pseudo_label, s.labels)
         keep = valid & ~s.void
         if schema.void is not None:
             keep &= s.labels != schema.void
-        mi_parts.append(stats.mutual_info[keep])
+        mi_parts.append(st.mutual_info[keep])
         err_parts.append(errors[keep])
     out = metrics.summary(cm, void_class=schema.void)
     out.pop("confusion", None)

@@ -5,8 +5,8 @@
 flag (the job's own, and its parent's for an ensemble member); if no row matches, another worker
 has taken the job over (the reaper re-queued it) or it was deleted, and this run stops without
 writing anything more. Cancelling is cooperative: ``progress`` and ``check`` raise
-``JobCancelled``, and while a run is current in a thread every torch module call checks too
-(``enable_torch_cancel``), so a training epoch is interrupted within one forward pass.
+``JobCancelled``; training reports progress after every batch and inference after every member
+of every scan, so a cancel takes effect within one training step or one forward pass.
 
 Outcomes: the body returns a result (succeeded); raises ``JobFailed`` or a ``SphereLabelError``
 (failed with that message); ``JobCancelled`` (cancelled); another exception (failed with the
@@ -60,8 +60,6 @@ class Outcome:
 
 Body = Callable[["JobRun", Job], Outcome]
 
-_current = threading.local()
-
 
 class JobRun:
     """The run of job ``job_id`` in this thread (see the module docstring)."""
@@ -108,11 +106,9 @@ class JobRun:
             target=self._heartbeat_loop, name=f"heartbeat-{self.job_id}", daemon=True
         )
         self._thread.start()
-        _current.run = self
         return self
 
     def __exit__(self, *exc: object) -> None:
-        _current.run = None
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=10)
@@ -232,12 +228,6 @@ class JobRun:
         return True
 
 
-def current_run() -> JobRun | None:
-    """The run of this thread, if a job body is executing in it."""
-    run: JobRun | None = getattr(_current, "run", None)
-    return run
-
-
 def execute(run: JobRun, body: Body) -> None:
     """Run ``body`` inside the claimed ``run`` and record how it ended (module docstring)."""
     with run.ctx.db.session_factory() as session:
@@ -269,29 +259,3 @@ def execute(run: JobRun, body: Body) -> None:
     else:
         if not outcome.detached:
             run.finish(JobStatus.succeeded, message=outcome.message, result=outcome.result)
-
-
-_hook_installed = False
-_hook_lock = threading.Lock()
-
-
-def enable_torch_cancel() -> None:
-    """Make every torch module call check the current run of its thread (once per process).
-
-    Training reports progress once per epoch, which can take minutes on a CPU; a forward pass is
-    short. Bodies that use torch call this after importing it; outside a run the hook does
-    nothing.
-    """
-    global _hook_installed
-    with _hook_lock:
-        if not _hook_installed:
-            from torch.nn.modules.module import register_module_forward_pre_hook
-
-            register_module_forward_pre_hook(_forward_check)
-            _hook_installed = True
-
-
-def _forward_check(module: object, args: object) -> None:
-    run = current_run()
-    if run is not None:
-        run.check()

@@ -30,7 +30,7 @@ from spherelabel.scan import UNLABELLED
 
 from .context import WorkerContext
 from .ensemble import active_version, load_members, predict, score
-from .jobrun import JobFailed, JobRun, Outcome, enable_torch_cancel, execute
+from .jobrun import JobFailed, JobRun, Outcome, execute
 from .review_queue import rebuild_scan_queue
 from .samples import human_version, labelled_sample, load_sample, project_scans
 
@@ -63,7 +63,6 @@ def run_predict(ctx: WorkerContext, job: Job) -> None:
 
 
 def predict_body(run: JobRun, job: Job) -> Outcome:
-    enable_torch_cancel()
     ctx, storage = run.ctx, run.ctx.storage
     payload = _payload(PredictPayload, job)
     with ctx.db.session_factory() as session:
@@ -151,7 +150,6 @@ def run_evaluate(ctx: WorkerContext, job: Job) -> None:
 
 
 def evaluate_body(run: JobRun, job: Job) -> Outcome:
-    enable_torch_cancel()
     ctx, storage = run.ctx, run.ctx.storage
     payload = _payload(EvaluatePayload, job)
     with ctx.db.session_factory() as session:

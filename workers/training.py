@@ -7,7 +7,9 @@ transaction, then puts the children on the queue and stays running. Children are
 (claimed, heartbeated, retried or failed by the reaper, cancelled), so members train in parallel on
 whichever workers take them; each child's heartbeat also keeps its parent alive. A member trains
 in a scratch folder of the data volume and stores its best checkpoint as a blob only when done:
-a worker killed mid-training leaves nothing any row refers to.
+a worker killed mid-training leaves nothing any row refers to. With the checkpoint it stores the
+best epoch's probabilities on the validation scans (``val_probs_sha256``, float16 per scan id),
+so the join scores the new ensemble without running its members again.
 
 When a child finishes, ``settle`` looks at its siblings under a lock on the parent row: a failed
 member cancels the others and fails the parent, a cancelled one cancels it, and the last
@@ -24,6 +26,7 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import sqlalchemy as sa
 from pydantic import BaseModel, ConfigDict, ValidationError
 from sqlalchemy.orm import Session
@@ -37,7 +40,7 @@ from server.services import projects as projects_service
 
 from .context import WorkerContext
 from .ensemble import active_version
-from .jobrun import JobCancelled, JobFailed, JobRun, Outcome, enable_torch_cancel, execute
+from .jobrun import JobCancelled, JobFailed, JobRun, Outcome, execute
 from .queue import queued_job_ids
 from .samples import human_version, labelled_sample, project_scans
 
@@ -266,7 +269,6 @@ def member_body(run: JobRun, job: Job) -> Outcome:
     from models.tiling import TileParams
     from models.train import EpochReport, TrainParams, train_member
 
-    enable_torch_cancel()
     ctx, payload = run.ctx, MemberPayload.model_validate(job.payload)
     storage = ctx.storage
     with ctx.db.session_factory() as session:
@@ -280,6 +282,7 @@ def member_body(run: JobRun, job: Job) -> Outcome:
         schema = projects_service.class_schema(project)
         train: list[ScanSample] = []
         val: list[ScanSample] = []
+        val_ids: list[int] = []
         gone: list[int] = []
         for part, samples in (("train", train), ("val", val)):
             for entry in plan[part]:
@@ -287,6 +290,8 @@ def member_body(run: JobRun, job: Job) -> Outcome:
                 if scan is None:
                     gone.append(entry["scan_id"])
                     continue
+                if part == "val":
+                    val_ids.append(scan.id)
                 pseudo = plan["pseudo_model_version_id"] if part == "train" else None
                 samples.append(
                     labelled_sample(
@@ -345,6 +350,13 @@ def member_body(run: JobRun, job: Job) -> Outcome:
         )
         run.check()
         blob = storage.put_file(out)
+        val_blob = None
+        if result.val_probs:
+            probs = Path(tmp) / "val_probs.npz"
+            arrays: dict[str, Any] = dict(zip(map(str, val_ids), result.val_probs, strict=True))
+            with probs.open("wb") as fh:
+                np.savez(fh, **arrays)
+            val_blob = storage.put_file(probs).sha256
     member_spec = get_member_spec(spec["name"])
     val_scores = result.meta.metrics.get("val") or {}
     return Outcome(
@@ -362,6 +374,7 @@ def member_body(run: JobRun, job: Job) -> Outcome:
             "best_epoch": result.best_epoch,
             "epochs_run": result.meta.metrics.get("epochs_run"),
             "val_miou_no_void": val_scores.get("miou_no_void"),
+            "val_probs_sha256": val_blob,
             "train_loss": result.meta.metrics.get("train_loss"),
         },
     )

@@ -1,7 +1,8 @@
 """The join of a training: score, register the model version once, promote it or not, refresh.
 
 1. The new ensemble and the active one are scored on the plan's validation scans (human labels
-   only) with ``workers.ensemble.score``.
+   only) with ``workers.ensemble``: the new one from the validation probabilities its members
+   stored at their best epoch (``score_probs``), the active one by running it (``score``).
 2. The version is registered under the parent job's id (the idempotency key, a unique index):
    a second join of the same job finds it and goes on from the stored decision instead of
    creating another (``models_service.register_model_version(job_id=...)``).
@@ -9,9 +10,10 @@
    (without Void) is at least the active version's minus ``tolerance``, or when there is no active
    version; else it stays a candidate. Without validation scans there is nothing to compare, so it
    is promoted only if no version is active.
-4. After a promotion (``options.refresh``) one predict job refreshes the predictions and review
-   queue of every ready scan that is not fully labelled by people (human labels on less than
-   ``FULLY_LABELLED`` of its pixels with a point).
+4. After a promotion (``options.refresh``) predict jobs (``PREDICT_CHUNK`` scans each, so that
+   worker slots share them) refresh the predictions and review queue of every ready scan that
+   is not fully labelled by people (human labels on less than ``FULLY_LABELLED`` of its pixels
+   with a point).
 """
 
 from __future__ import annotations
@@ -28,17 +30,18 @@ from server.services import jobs as jobs_service
 from server.services import models as models_service
 from server.services import projects as projects_service
 
-from .ensemble import active_version, load_members, score
-from .jobrun import JobFailed, JobRun, Outcome, enable_torch_cancel
+from .ensemble import active_version, load_members, score, score_probs
+from .jobrun import JobFailed, JobRun, Outcome
 from .samples import human_coverage, human_version, labelled_sample, project_scans
 from .training import TrainOptions, child_ids, lock_job
 
 FULLY_LABELLED = 0.999
+PREDICT_CHUNK = 5
+"""Scans per refresh predict job: 10 scans make two jobs, which two worker slots run at once."""
 
 
 def join(run: JobRun, job: Job) -> Outcome:
     """The body of a train job whose members all succeeded (see the module docstring)."""
-    enable_torch_cancel()
     ctx, storage = run.ctx, run.ctx.storage
     run.progress(0.95, "scoring the new version")
     with ctx.db.session_factory() as session:
@@ -55,16 +58,17 @@ def join(run: JobRun, job: Job) -> Outcome:
             raise JobFailed("a member's result is missing")
         member_rows = [m.result for m in members if m is not None]
         existing = session.scalar(sa.select(ModelVersion).where(ModelVersion.job_id == job.id))
-        val = []
+        val, val_ids = [], []
         for entry in plan["val"]:
             scan = session.get(Scan, entry["scan_id"])
             if scan is not None:
                 val.append(
                     labelled_sample(session, storage, scan, label_version=entry["label_version"])
                 )
+                val_ids.append(scan.id)
         active = active_version(session, project.id)
     if existing is None:
-        metrics = _evaluate(run, member_rows, val, active, opts)
+        metrics = _evaluate(run, member_rows, val, val_ids, active, opts)
         with ctx.db.session_factory() as session:
             try:
                 version = models_service.register_model_version(
@@ -112,22 +116,35 @@ def _evaluate(
     run: JobRun,
     members: list[dict[str, Any]],
     val: list[Any],
+    val_ids: list[int],
     active: ModelVersion | None,
     opts: TrainOptions,
 ) -> dict[str, Any]:
-    """Scores of the new (and active) ensemble and the promotion decision, as version metrics."""
+    """Scores of the new (and active) ensemble and the promotion decision, as version metrics.
+
+    The new ensemble is scored from the validation probabilities its members stored when they
+    trained (no forward pass); only a member without them (an older worker) is run again.
+    """
     from models.checkpoint import load_checkpoint
     from models.infer import resolve_device
 
     ctx, storage = run.ctx, run.ctx.storage
     device = resolve_device(ctx.device)
+
+    def check(fraction: float, message: str) -> None:  # a cancel stops the scoring
+        run.check()
+
     new = [load_checkpoint(storage.path(m["weights_sha256"]), device=device) for m in members]
-    new_scores = score(new, val, ctx.device) if val else None
+    stored = _stored_probs(storage, members, val_ids) if val else None
+    if stored is not None:
+        new_scores: dict[str, Any] | None = score_probs(new[0].meta.class_schema, val, stored)
+    else:
+        new_scores = score(new, val, ctx.device, check) if val else None
     active_scores = None
     if active is not None and val:
         old = load_members(storage, active, ctx.device)
         if old[0].meta.class_schema.names == new[0].meta.class_schema.names:
-            active_scores = score(old, val, ctx.device)
+            active_scores = score(old, val, ctx.device, check)
     new_miou = None if new_scores is None else new_scores.get("miou_no_void")
     old_miou = None if active_scores is None else active_scores.get("miou_no_void")
     promote, decision = _decide(opts, active, new_miou, old_miou)
@@ -141,6 +158,25 @@ def _evaluate(
         "promote": promote,
         "decision": decision,
     }
+
+
+def _stored_probs(
+    storage: Any, members: list[dict[str, Any]], val_ids: list[int]
+) -> list[list[Any]] | None:
+    """``probs[scan][member]`` from the members' ``val_probs_sha256`` blobs, or None when a
+    member has none (or lacks a scan)."""
+    import numpy as np
+
+    per_member = []
+    for m in members:
+        sha = m.get("val_probs_sha256")
+        if not sha or not storage.exists(sha):
+            return None
+        with np.load(storage.path(sha)) as npz:
+            if any(str(i) not in npz for i in val_ids):
+                return None
+            per_member.append([npz[str(i)] for i in val_ids])
+    return [list(scan) for scan in zip(*per_member, strict=True)]
 
 
 def _decide(
@@ -170,7 +206,9 @@ def _promote(session: Session, model_id: int) -> None:
 
 
 def refresh_predictions(run: JobRun, parent_id: int, model_id: int, project_id: int) -> int | None:
-    """Queue one predict job for the scans not fully labelled (once per train job)."""
+    """Queue predict jobs for the scans not fully labelled (once per train job), at most
+    ``PREDICT_CHUNK`` scans each so that several worker slots share the refresh; the first job's
+    id is returned (``result["predict_job_id"]``; all of them in ``predict_job_ids``)."""
     with run.ctx.db.session_factory() as session:
         scans, _ = project_scans(session, project_id)
         todo = [
@@ -182,25 +220,35 @@ def refresh_predictions(run: JobRun, parent_id: int, model_id: int, project_id: 
             session.commit()
             found: int | None = parent.result["predict_job_id"]
             return found
-        job = None
+        jobs = []
         if todo:
             projects_service.get_project(session, project_id=project_id)
-            job = jobs_service.new_job(
-                type=JobType.predict,
-                payload=PredictPayload(
-                    project_id=project_id, scan_ids=todo, model_version_id=model_id
-                ),
-                user=None,
-                project_id=project_id,
-            )
-            job.created_by_id = parent.created_by_id
-            session.add(job)
+            for start in range(0, len(todo), PREDICT_CHUNK):
+                job = jobs_service.new_job(
+                    type=JobType.predict,
+                    payload=PredictPayload(
+                        project_id=project_id,
+                        scan_ids=todo[start : start + PREDICT_CHUNK],
+                        model_version_id=model_id,
+                    ),
+                    user=None,
+                    project_id=project_id,
+                )
+                job.created_by_id = parent.created_by_id
+                jobs.append(job)
+            session.add_all(jobs)
             session.flush()
-        parent.result = {**parent.result, "predict_job_id": None if job is None else job.id}
+        ids = [j.id for j in jobs]
+        parent.result = {
+            **parent.result,
+            "predict_job_id": ids[0] if ids else None,
+            "predict_job_ids": ids,
+        }
         session.commit()
-    if job is None:
+    if not ids:
         run.log("every scan is fully labelled: no predictions to refresh")
         return None
-    run.ctx.enqueue(job.id)
-    run.log(f"queued predict job {job.id} for {len(todo)} scan(s)")
-    return job.id
+    for job_id in ids:
+        run.ctx.enqueue(job_id)
+    run.log(f"queued predict job(s) {ids} for {len(todo)} scan(s)")
+    return ids[0]

@@ -38,6 +38,7 @@ def test_tiny_member_learns_better_than_a_constant_predictor(schema: ClassSchema
     )
     learnt = result.meta.metrics["val"]["miou_no_void"]
     truth, keep = val[0].labels, ~val[0].void
+    assert truth is not None
     majority = np.bincount(truth[keep]).argmax()
     constant = np.full_like(truth, majority)
     cm = metrics.confusion_matrix(constant, truth, schema.num_classes, mask=keep)
@@ -221,3 +222,25 @@ def test_time_budget_stops_after_the_epoch_that_spends_it(schema: ClassSchema) -
         params=_params(epochs=20, patience=20, time_budget_s=1e-6),
     )
     assert len(result.history) == 1 and result.best_epoch == 1
+
+
+def test_val_probs_are_the_best_epochs_member_probabilities(schema: ClassSchema) -> None:
+    from models.infer import member_logits, member_probs
+
+    val = [toy_scan("c", 2), toy_scan("d", 3)]
+    result = train_member(
+        "unet_tiny",
+        [toy_scan("a", 0)],
+        val,
+        schema=schema,
+        stack="IRZ",
+        params=_params(epochs=3, patience=3),
+    )
+    assert len(result.val_probs) == 2
+    inputs = result.meta.inputs
+    for sample, stored in zip(val, result.val_probs, strict=True):
+        image = inputs.normalise(sample.select(inputs.channels), sample.void)
+        z = member_logits(result.model, image, TILES, device=torch.device("cpu"))
+        fresh = member_probs(z, int(schema.void or 0)).numpy()
+        assert stored.dtype == np.float16 and stored.shape == fresh.shape
+        assert np.abs(stored.astype(np.float32) - fresh).max() < 2e-3

@@ -168,7 +168,10 @@ def test_jobs_of_a_deleted_scan_fail_cleanly(env: Env) -> None:
     )
     with env.ctx.db.session_factory() as session:
         scans_service.delete_scan(session, scan_id=gone.id)
-        assert session.get(Job, refine) is None  # the scan's own jobs go with it
+    # the scan's own unfinished jobs stay in the history, failed, without the scan
+    own = env.job(refine)
+    assert own.status is JobStatus.failed and own.scan_id is None
+    assert "the scan was deleted" in own.message
     env.drain()
     assert env.job(export).status is JobStatus.failed
     assert f"scan {gone.id} was deleted" in env.job(export).message

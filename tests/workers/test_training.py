@@ -13,8 +13,11 @@ from server.db import (
     Prediction,
     ReviewItem,
     ReviewStatus,
+    Scan,
 )
 from server.schemas.jobs import TrainPayload
+from workers.ensemble import load_members, score
+from workers.samples import labelled_sample
 from workers.training import child_ids
 
 from .conftest import TINY, Env
@@ -54,8 +57,23 @@ def test_train_registers_promotes_and_refreshes_predictions(env: Env) -> None:
         m.result["weights_sha256"] for m in members
     ]
     assert version.metrics["val_scans"] == 1 and version.metrics["val_miou"] is not None
+    # the join scored the new ensemble from the members' stored validation probabilities;
+    # running the ensemble on the validation scan gives the same score
+    assert all(env.ctx.storage.exists(m.result["val_probs_sha256"]) for m in members)
+    with env.ctx.db.session_factory() as session:
+        val = [
+            labelled_sample(
+                session,
+                env.ctx.storage,
+                session.get_one(Scan, e["scan_id"]),
+                label_version=e["label_version"],
+            )
+            for e in job.result["plan"]["val"]
+        ]
+    direct = score(load_members(env.ctx.storage, version, "cpu"), val, "cpu")
+    assert abs(direct["miou_no_void"] - version.metrics["val_miou"]) < 1e-3
 
-    # the refresh: one predict job over the scans that are not fully labelled (2 of 3)
+    # the refresh: one predict job (up to 5 scans each) over the scans not fully labelled (2 of 3)
     predict = env.job(job.result["predict_job_id"])
     assert predict.type is JobType.predict and predict.status is JobStatus.succeeded
     scans = {s.name: s.id for s in env.scans()}
