@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from .pixel_kernels import affine3
+
 N_COMPONENTS = 3
 
 
@@ -27,9 +29,8 @@ class LinearTransform:
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         """(N, C) float32 pixel values -> (N, 3) float32 component scores."""
-        shift = (self.mean @ self.matrix).astype(np.float32)  # (x - m) M = x M - m M, no copy of x
-        # einsum keeps this tall-skinny product off multithreaded BLAS (slow under load)
-        return np.einsum("ij,jk->ik", x, self.matrix.astype(np.float32)) - shift
+        shift = self.mean @ self.matrix  # (x - m) M = x M - m M, no copy of x
+        return affine3(np.asarray(x, dtype=np.float32), self.matrix, shift)
 
 
 def _orient(matrix: np.ndarray) -> np.ndarray:

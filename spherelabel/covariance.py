@@ -22,8 +22,8 @@ import numba as nb
 import numpy as np
 
 from .eigen import sym3_eigen
-from .neighbours import GROUP_SIZE, candidate_leaves, group_bound, tighten_candidates
-from .search import GUESS_SLACK, B, gather_blocks, neighbourhood
+from .neighbours import GROUP_SIZE
+from .search import GUESS_SLACK, neighbourhood, new_workspace, open_group
 
 
 @nb.njit(cache=True)
@@ -83,64 +83,24 @@ def feature_kernel(
     radius = np.sqrt(r2)
     per_unit = -(-ng // units)
     for unit in nb.prange(units):
-        stack = np.empty(128, dtype=np.int64)
-        cand = np.empty(n_leaves, dtype=np.int64)
-        cbox = np.empty((6, n_leaves), dtype=np.float64)
-        rbox = np.empty((6, n_leaves), dtype=np.float64)
-        rstart = np.empty(n_leaves + 1, dtype=np.int64)
-        passing = np.empty(n_leaves, dtype=np.int64)
-        far = np.empty(n_leaves, dtype=np.float64)
-        cpts = np.empty((3, 4096), dtype=np.float64)
-        ck = np.empty(4096, dtype=np.int64)
-        sd = np.empty(4096, dtype=np.float64)
-        so = np.empty(4096, dtype=np.int64)
-        sk = np.empty(4096, dtype=np.int64)
+        ws = new_workspace(n_leaves, 4096)
         acc = np.empty(10, dtype=np.float64)
+        reach = 0.0  # carried over from the previous group: its points are near
         for t in range(unit * per_unit, min((unit + 1) * per_unit, ng)):
             g = groups[t]
-            gr2 = group_bound(lo, hi, m, g, heap_k, r2)
-            nc = candidate_leaves(lo, hi, g, gr2, stack, cand)
-            nc, gr2 = tighten_candidates(lo, hi, m, g, cand, nc, heap_k, gr2, far)
-            if nc * B > ck.shape[0]:
-                size = max(nc * B, 2 * ck.shape[0])
-                cpts = np.empty((3, size), dtype=np.float64)
-                ck = np.empty(size, dtype=np.int64)
-                sd, so = np.empty(size, dtype=np.float64), np.empty(size, dtype=np.int64)
-                sk = np.empty(size, dtype=np.int64)
-            runs = gather_blocks(pts, key, lo, hi, cand, nc, cbox, cpts, ck, rbox, rstart)
-            guess = 0.0
+            ws, runs, gr2 = open_group(pts, key, lo, hi, g, heap_k, r2, ws)
+            n = 0
             for s in range(g * GROUP_SIZE, min((g + 1) * GROUP_SIZE, m)):
                 if not query[s]:
                     continue
                 x, y, z = np.float64(pts[s, 0]), np.float64(pts[s, 1]), np.float64(pts[s, 2])
                 n, r_i, reach = neighbourhood(
-                    x,
-                    y,
-                    z,
-                    runs,
-                    rbox,
-                    rstart,
-                    cbox,
-                    passing,
-                    cpts,
-                    ck,
-                    sd,
-                    so,
-                    sk,
-                    gr2,
-                    guess,
-                    heap_k,
-                    cap,
-                    adaptive,
-                    k,
-                    scale,
-                    r_min,
-                    r_max,
-                )
-                guess = reach * GUESS_SLACK
+                    x, y, z, ws, runs, gr2, GUESS_SLACK * reach, n, heap_k, cap, adaptive, k,
+                    scale, r_min, r_max,
+                )  # fmt: skip
                 out_rad[s] = r_i if adaptive else radius
                 out_cnt[s] = n
-                _sums(cpts, so, n, x, y, z, acc)
+                _sums(ws[7], ws[10], n, x, y, z, acc)
                 _eigen_out(acc, x, y, z, min_n, s, out_eig, out_nrm)
 
 

@@ -24,7 +24,6 @@ renormalised).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any, Literal
@@ -35,6 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from . import __version__
 from .components import LinearTransform, fit_ica, fit_mnf, fit_pca, neighbour_differences
 from .errors import ConfigError
+from .pixel_kernels import normals_to_rgb, stretch_into
 from .progress import ProgressFn, no_progress
 from .projection import Projection
 from .scan import Scan
@@ -165,68 +165,44 @@ def stretch(
     sample puts the 2 % point within ~0.1 % of rank: 15x less work on a full grid); None: all.
     Non-finite values get ``floor``; a constant map gets 1.0. Both leave a note.
     """
-    finite = np.isfinite(x)
-    complete = bool(finite.all())
-    good = x.astype(np.float32) if complete else x[finite].astype(np.float32)
-    out = np.full(x.shape, params.floor, dtype=np.float32)
-    if good.size == 0:
-        notes.append(f"{name}: no finite value on any valid pixel; map set to {params.floor}")
-        return out
-    sample = good if probe is None else x[probe][finite[probe]]
+    x = np.asarray(x, dtype=np.float32)
+    sample = x if probe is None else x[probe]
+    sample = sample[np.isfinite(sample)]
     pct = [params.stretch_low_pct, params.stretch_high_pct]
     lo, hi = np.percentile(sample, pct) if sample.size else (0.0, 0.0)
-    if not hi > lo:
+    if not hi > lo:  # the sample may miss the few distinct values: look at every pixel
+        good = x[np.isfinite(x)]
+        if good.size == 0:
+            notes.append(f"{name}: no finite value on any valid pixel; map set to {params.floor}")
+            return np.full(x.shape, params.floor, dtype=np.float32)
         lo, hi = float(good.min()), float(good.max())
     if not hi > lo:
         notes.append(f"{name}: constant ({lo:.6g}) over the valid pixels; map set to 1.0")
-        out[finite] = 1.0
-        return out
-    good -= np.float32(lo)  # in place: ~1 M pixels, no temporaries
-    np.clip(good, 0.0, hi - lo, out=good)
-    good *= np.float32((1.0 - params.floor) / (hi - lo))
-    good += np.float32(params.floor)
-    if complete:
-        return good
-    out[finite] = good
-    notes.append(f"{name}: {x.size - good.size} valid pixels without a value set to {params.floor}")
+        return np.where(np.isfinite(x), np.float32(1.0), np.float32(params.floor))
+    out = np.empty(x.shape, dtype=np.float32)
+    bad = stretch_into(x, float(lo), float(hi), params.floor, out)
+    if bad:
+        notes.append(f"{name}: {bad} valid pixels without a value set to {params.floor}")
     return out
 
 
-def hsv_to_rgb(h: np.ndarray, s: float, v: np.ndarray) -> np.ndarray:
-    """Vectorised HSV -> RGB: hue (N,) in [0, 1), saturation scalar, value (N,) -> (N, 3).
+def normals_rgb(
+    normals: np.ndarray,
+    params: MapParams,
+    rotation: np.ndarray | None = None,
+) -> np.ndarray:
+    """(Nv, 3) normals (NaN allowed) -> (Nv, 3) float32 N3 pseudo-RGB in [floor, 1].
 
-    Closed form f(n) = v − v·s·clip(min(k, 4 − k), 0, 1), k = (n + 6h) mod 6, n = 5, 3, 1.
+    The normals are rotated by ``rotation`` (3, 3) (scanner to world; None: identity) and
+    renormalised; hue = azimuth atan2(ny, nx) / 2π, value = (elevation + π/2) / π, saturation
+    fixed (HSV -> RGB). Missing or zero-length normals get the floor value.
     """
-    h6 = np.mod(h, 1.0) * 6.0
-    out = np.empty((len(h), 3), dtype=np.result_type(h, v))
-    for c, n in enumerate((5.0, 3.0, 1.0)):
-        k = np.mod(h6 + n, 6.0)
-        out[:, c] = v - v * s * np.clip(np.minimum(k, 4.0 - k), 0.0, 1.0)
+    rot = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
+    out = np.empty((len(normals), 3), dtype=np.float32)
+    normals_to_rgb(
+        np.asarray(normals, dtype=np.float32), rot, params.n3_saturation, params.floor, out
+    )
     return out
-
-
-def normals_rgb(normals: np.ndarray, params: MapParams) -> np.ndarray:
-    """(Nv, 3) unit normals (NaN allowed) -> (Nv, 3) float32 N3 pseudo-RGB in [floor, 1].
-
-    hue = azimuth atan2(ny, nx) / 2π, value = (elevation + π/2) / π, saturation fixed.
-    """
-    n = normals.astype(np.float32)
-    ok = np.all(np.isfinite(n), axis=1)
-    n = np.where(ok[:, None], n, np.float32(0.0))
-    hue = np.arctan2(n[:, 1], n[:, 0]) * np.float32(1 / (2 * math.pi))  # mod 1 in hsv_to_rgb
-    value = np.arcsin(np.clip(n[:, 2], -1.0, 1.0)) * np.float32(1 / math.pi) + np.float32(0.5)
-    rgb = hsv_to_rgb(hue, params.n3_saturation, value)
-    rgb = np.float32(params.floor) + np.float32(1.0 - params.floor) * rgb
-    rgb[~ok] = params.floor
-    return rgb
-
-
-def _pixel_normals(pixels: _Pixels, normals: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """(Nv, 3) world-frame unit normals per valid pixel (mean mode: averaged, renormalised)."""
-    n = pixels.take(normals).astype(np.float64) @ rotation.T
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(length > 1e-6, n / length, np.nan)
 
 
 def _subsample(n: int, params: MapParams) -> np.ndarray | None:
@@ -313,8 +289,8 @@ def build_cube(
         for name, column in zip(GROUPS["IRZ"], (irz[:, 0], irz[:, 1], z_inv), strict=True):
             values[name] = stretch(column, params, name, notes, probe)
     if "N3" in todo:
-        normals = _pixel_normals(pixels, features.normals, scan.pose[:3, :3])
-        values.update(zip(GROUPS["N3"], normals_rgb(normals, params).T, strict=True))
+        rgb = normals_rgb(pixels.take(features.normals), params, scan.pose[:3, :3])
+        values.update(zip(GROUPS["N3"], rgb.T, strict=True))
     if "CAP" in todo:
         cap = pixels.take(features.cap())
         for name, column in zip(GROUPS["CAP"], cap.T, strict=True):

@@ -194,19 +194,49 @@ def tighten_candidates(
     node = p2 // GROUP_LEAVES + group
     for c in range(nc):
         far[c] = _box_far2(lo, hi, node, p2 + cand[c])
-    order = np.argsort(far[:nc])
-    have = 0
+    full = n_points % LEAF_SIZE == 0 or cand[nc - 1] != (n_points - 1) // LEAF_SIZE
+    leaves = -(-need // LEAF_SIZE)
     bound = r2
-    for i in range(nc):
-        lf = cand[order[i]]
-        have += min((lf + 1) * LEAF_SIZE, n_points) - lf * LEAF_SIZE
-        if have >= need:
-            # a hair of slack covers the rounding of the float64 sums
-            bound = min(r2, far[order[i]] * (1.0 + 1e-9))
-            break
+    if full and nc >= leaves:  # every candidate holds LEAF_SIZE points: no sort needed
+        bound = min(r2, _kth_smallest(far, nc, leaves - 1) * (1.0 + 1e-9))
+    elif not full:
+        order = np.argsort(far[:nc])
+        have = 0
+        for i in range(nc):
+            lf = cand[order[i]]
+            have += min((lf + 1) * LEAF_SIZE, n_points) - lf * LEAF_SIZE
+            if have >= need:
+                # a hair of slack covers the rounding of the float64 sums
+                bound = min(r2, far[order[i]] * (1.0 + 1e-9))
+                break
     kept = 0
     for c in range(nc):
         lf = cand[c]
         cand[kept] = lf
         kept += _box_gap2(lo, hi, node, p2 + lf) <= bound
     return kept, bound
+
+
+@nb.njit(cache=True)
+def _kth_smallest(a: np.ndarray, n: int, kth: int) -> float:
+    """The ``kth`` (0-based) smallest of a[:n], reordering a[:n] (Hoare quickselect)."""
+    left, right = 0, n - 1
+    while left < right:
+        pivot = a[(left + right) >> 1]
+        i, j = left, right
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if kth <= j:
+            right = j
+        elif kth >= i:
+            left = i
+        else:
+            return a[kth]
+    return a[kth]

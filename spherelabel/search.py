@@ -10,9 +10,14 @@ blocks of B float64 points. Per query point:
    quickselect keeps the k nearest by (squared distance, key) with key = the input index, so ties
    are broken by index whatever the tiling or visiting order.
 
-The bound is first tried at 1.3 × the previous point's squared k-th distance (its neighbours
-are near): it is kept only if it holds k points, so the result stays exact while far fewer
-points are scanned and selected from. Distances are float64 from the float32 coordinates.
+The bound is first tried at the farthest of the previous point's k nearest from this point
+(``reach_of``): those k points lie within it, so it holds the k nearest, and Morton neighbours
+are close, so it is tight. Far fewer points are scanned and selected from; exact, since a bound
+is only kept when it holds k points. Distances are float64 from the float32 coordinates.
+
+The per-thread buffers travel as one tuple (``new_workspace``), and both kernels (this module's
+``nearest_within`` and spherelabel.covariance's features) drive the same three steps:
+``open_group``, ``reach_of``, ``neighbourhood``.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from .neighbours import (
 )
 
 B = LEAF_SIZE  # points per gathered block (the leaf size; the last block is padded with +inf)
-GUESS_SLACK = 1.3  # next point's first try: 1.3 × this point's squared reach (~14 % farther)
+GUESS_SLACK = 1.3  # first try: 1.3 × the previous point's squared reach (~14 % farther)
 
 
 @nb.njit(cache=True)
@@ -184,23 +189,90 @@ def _scan(
     return n
 
 
+Workspace = tuple  # see new_workspace
+
+
+@nb.njit(cache=True)
+def new_workspace(n_leaves: int, size: int) -> Workspace:
+    """The per-thread buffers of a search over a tree of ``n_leaves`` leaves: (stack, cand, far,
+    cbox, rbox, rstart, passing, cpts, ck, sd, so, sk); the point buffers hold ``size`` points
+    and grow in ``open_group``."""
+    return (
+        np.empty(128, dtype=np.int64),
+        np.empty(n_leaves, dtype=np.int64),
+        np.empty(n_leaves, dtype=np.float64),
+        np.empty((6, n_leaves), dtype=np.float64),
+        np.empty((6, n_leaves), dtype=np.float64),
+        np.empty(n_leaves + 1, dtype=np.int64),
+        np.empty(n_leaves, dtype=np.int64),
+        np.empty((3, size), dtype=np.float64),
+        np.empty(size, dtype=np.int64),
+        np.empty(size, dtype=np.float64),
+        np.empty(size, dtype=np.int64),
+        np.empty(size, dtype=np.int64),
+    )
+
+
+@nb.njit(cache=True)
+def open_group(
+    pts: np.ndarray,
+    key: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    group: int,
+    need: int,
+    r2: float,
+    ws: Workspace,
+) -> tuple[Workspace, int, float]:
+    """Gather the candidates of ``group`` into the workspace (grown if too small).
+
+    Returns (workspace, number of runs, the group's squared search bound: within it each of
+    its points has its ``need`` nearest, or every point within the radius)."""
+    stack, cand, far, cbox, rbox, rstart, passing, cpts, ck, sd, so, sk = ws
+    m = pts.shape[0]
+    gr2 = group_bound(lo, hi, m, group, need, r2)
+    nc = candidate_leaves(lo, hi, group, gr2, stack, cand)
+    nc, gr2 = tighten_candidates(lo, hi, m, group, cand, nc, need, gr2, far)
+    if nc * B > ck.shape[0]:
+        size = max(nc * B, 2 * ck.shape[0])
+        cpts = np.empty((3, size), dtype=np.float64)
+        ck = np.empty(size, dtype=np.int64)
+        sd = np.empty(size, dtype=np.float64)
+        so = np.empty(size, dtype=np.int64)
+        sk = np.empty(size, dtype=np.int64)
+        ws = (stack, cand, far, cbox, rbox, rstart, passing, cpts, ck, sd, so, sk)
+    runs = gather_blocks(pts, key, lo, hi, cand, nc, cbox, cpts, ck, rbox, rstart)
+    return ws, runs, gr2
+
+
+@nb.njit(cache=True)
+def reach_of(ws: Workspace, n: int, need: int, x: float, y: float, z: float) -> float:
+    """An upper bound of (x, y, z)'s squared ``need``-th nearest distance from the previous
+    point's neighbourhood still in so[:n] (0.0 when it has fewer than ``need``): the farthest
+    of those ``need`` points from (x, y, z). Computed as ``_scan`` does, so they all pass it."""
+    if n < need:
+        return 0.0
+    cpts, so = ws[7], ws[10]
+    reach = 0.0
+    for t in range(need):
+        o = so[t]
+        dx = cpts[0, o] - x
+        dy = cpts[1, o] - y
+        dz = cpts[2, o] - z
+        reach = max(reach, dx * dx + dy * dy + dz * dz)
+    return reach
+
+
 @nb.njit(cache=True)
 def neighbourhood(
     x: float,
     y: float,
     z: float,
+    ws: Workspace,
     runs: int,
-    rbox: np.ndarray,
-    rstart: np.ndarray,
-    cbox: np.ndarray,
-    passing: np.ndarray,
-    cpts: np.ndarray,
-    ck: np.ndarray,
-    sd: np.ndarray,
-    so: np.ndarray,
-    sk: np.ndarray,
     bound: float,
     guess: float,
+    prev: int,
     need: int,
     cap: int,
     adaptive: bool,
@@ -209,17 +281,23 @@ def neighbourhood(
     r_min: float,
     r_max: float,
 ) -> tuple[int, float, float]:
-    """The capped neighbourhood of (x, y, z): its block positions in so[:n].
+    """The capped neighbourhood of (x, y, z): its block positions in so[:n] (workspace ``ws``).
 
     ``bound`` is the group's search bound, which holds the ``need`` nearest; ``guess`` a smaller
-    squared distance that probably holds them too (from the previous point), tried first so that
-    fewer leaves are scanned and fewer candidates selected from: still exact, since it is only
-    kept when it holds ``need`` points. Returns (n, r_i, this point's need-th distance² or 0).
+    squared distance that holds them too (``reach_of`` the previous point), tried first so that
+    far fewer leaves are scanned and candidates selected from. Still exact whatever ``guess``:
+    it is only kept when it holds ``need`` points. Returns (n, r_i).
     """
+    _, _, _, cbox, rbox, rstart, passing, cpts, ck, sd, so, sk = ws
+    sure = reach_of(ws, prev, need, x, y, z)  # before so[] is overwritten
     n = -1
-    if 0.0 < guess < bound:
+    if 0.0 < guess < (min(bound, sure) if sure > 0.0 else bound):
         n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, guess, sd, so, sk)
         if n < need:
+            n = -1
+    if n < 0 and 0.0 < sure < bound:
+        n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, sure, sd, so, sk)
+        if n < need:  # cannot happen (the same arithmetic), kept for exactness
             n = -1
     if n < 0:
         n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, bound, sd, so, sk)
@@ -260,54 +338,21 @@ def _knn_kernel(
     m = pts.shape[0]
     out_j = np.full((m, k), -1, dtype=np.int64)
     out_d = np.full((m, k), np.inf, dtype=np.float32)
-    ng = -(-n_leaves // (GROUP_SIZE // LEAF_SIZE))
+    ng = -(-n_leaves // GROUP_LEAVES)
     per_unit = -(-ng // units)
     for unit in nb.prange(units):
-        stack = np.empty(128, dtype=np.int64)
-        cand = np.empty(n_leaves, dtype=np.int64)
-        cbox = np.empty((6, n_leaves), dtype=np.float64)
-        rbox = np.empty((6, n_leaves), dtype=np.float64)
-        rstart = np.empty(n_leaves + 1, dtype=np.int64)
-        passing = np.empty(n_leaves, dtype=np.int64)
-        far = np.empty(n_leaves, dtype=np.float64)
+        ws = new_workspace(n_leaves, 4096)
+        reach = 0.0  # carried over from the previous group: its points are near
         for g in range(unit * per_unit, min((unit + 1) * per_unit, ng)):
-            gr2 = group_bound(lo, hi, m, g, k, r2)
-            nc = candidate_leaves(lo, hi, g, gr2, stack, cand)
-            nc, gr2 = tighten_candidates(lo, hi, m, g, cand, nc, k, gr2, far)
-            cpts = np.empty((3, nc * B), dtype=np.float64)
-            ck = np.empty(nc * B, dtype=np.int64)
-            sd = np.empty(nc * B, dtype=np.float64)
-            so = np.empty(nc * B, dtype=np.int64)
-            sk = np.empty(nc * B, dtype=np.int64)
-            runs = gather_blocks(pts, key, lo, hi, cand, nc, cbox, cpts, ck, rbox, rstart)
-            guess = 0.0
+            ws, runs, gr2 = open_group(pts, key, lo, hi, g, k, r2, ws)
+            n = 0
             for s in range(g * GROUP_SIZE, min((g + 1) * GROUP_SIZE, m)):
                 x, y, z = np.float64(pts[s, 0]), np.float64(pts[s, 1]), np.float64(pts[s, 2])
+                guess = GUESS_SLACK * reach
                 n, _, reach = neighbourhood(
-                    x,
-                    y,
-                    z,
-                    runs,
-                    rbox,
-                    rstart,
-                    cbox,
-                    passing,
-                    cpts,
-                    ck,
-                    sd,
-                    so,
-                    sk,
-                    gr2,
-                    guess,
-                    k,
-                    k,
-                    False,
-                    0,
-                    0.0,
-                    0.0,
-                    0.0,
+                    x, y, z, ws, runs, gr2, guess, n, k, k, False, 0, 0.0, 0.0, 0.0
                 )
-                guess = reach * GUESS_SLACK
+                sd, so, sk = ws[9], ws[10], ws[11]
                 for a in range(1, n):  # insertion sort by (distance, key): n <= k is small
                     b = a
                     while b > 0 and _less(sd, sk, b, b - 1):
