@@ -19,6 +19,7 @@ Ctrl+C (or SIGTERM) stops every process it started.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -70,22 +71,30 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _synthesise(folder: Path, n: int, seed: int) -> list[Path]:
-    """Mangrove scans as NPZ with per-point ground truth; existing files are kept."""
+def _synthesise_one(path: Path, seed: int) -> Path:
     from spherelabel.io import write_scan
     from spherelabel.synthetic import generate_scan
 
+    scan = generate_scan("mangrove", seed=seed)
+    scan.name = path.stem
+    write_scan(scan, path)  # atomic: an interrupted run leaves no half file
+    return path
+
+
+def _synthesise(folder: Path, n: int, seed: int) -> list[Path]:
+    """Mangrove scans as NPZ with per-point ground truth, two at a time; existing files are kept."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
     folder.mkdir(parents=True, exist_ok=True)
-    paths = []
+    paths = [folder / f"mangrove_{seed + k:03d}.npz" for k in range(n)]
+    todo = [(p, seed + k) for k, p in enumerate(paths) if not p.exists()]
     with cli_bar("synthesise scans", enabled=sys.stderr.isatty()) as bar:
-        for k in range(n):
-            path = folder / f"mangrove_{seed + k:03d}.npz"
-            if not path.exists():
-                scan = generate_scan("mangrove", seed=seed + k)
-                scan.name = path.stem
-                write_scan(scan, path)
-            paths.append(path)
-            bar((k + 1) / n, path.name)
+        if todo:
+            with ProcessPoolExecutor(max_workers=min(2, len(todo))) as pool:
+                futures = [pool.submit(_synthesise_one, p, s) for p, s in todo]
+                for k, done in enumerate(as_completed(futures)):
+                    bar((n - len(todo) + k + 1) / n, done.result().name)
+        bar(1.0, "done")
     return paths
 
 
@@ -102,15 +111,16 @@ def _start(argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[
 
 
 def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
-    for p in procs:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGINT)
-    for p in procs:
-        try:
-            p.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
+    """SIGINT to every process group (the worker finishes or re-queues its jobs), then SIGTERM
+    and SIGKILL to what is still running after a grace period."""
+    for sig, grace in ((signal.SIGINT, 5.0), (signal.SIGTERM, 4.0), (signal.SIGKILL, 5.0)):
+        alive = [p for p in reversed(procs) if p.poll() is None]  # the viewer first
+        for p in alive:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, sig)
+        deadline = time.monotonic() + grace
+        while any(p.poll() is None for p in alive) and time.monotonic() < deadline:
+            time.sleep(0.1)
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -147,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
     members = tuple(m for m in args.members.split(",") if m)
     settings = DemoSettings(step_deg=args.step, epochs=args.epochs, members=members)
     signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even when started with it ignored
     clock = _Clock()
     root: Path = args.dir
     scans_dir = root / "scans"
@@ -221,8 +232,9 @@ def _pipeline(
                 _cli(
                     "viewer", "--data", str(viewer / "data"), "--masks", str(viewer / "masks"),
                     "--predictions", str(viewer / "predictions"), "--port", str(args.viewer_port),
+                    "--server", base, "--project", str(pid),
                 ),
-                env,
+                {**env, "SPHERELABEL_TOKEN": client.token},  # the 2D-3D focus link; not in ps
                 app / "viewer.log",
             )
         )  # fmt: skip

@@ -75,6 +75,10 @@ class DemoClient:
         self._check(reply, "log in")
         self.http.headers["Authorization"] = f"Bearer {reply.json()['access_token']}"
 
+    @property
+    def token(self) -> str:
+        return str(self.http.headers["Authorization"]).removeprefix("Bearer ")
+
     def close(self) -> None:
         self.http.close()
 
@@ -103,22 +107,24 @@ class DemoClient:
         """The demo project's id (created once; its guideline set when the server has the route)."""
         projects = {p["name"]: p["id"] for p in self.get("/projects")}
         if settings.project in projects:
-            return int(projects[settings.project])
-        made = self.post(
-            "/projects",
-            {
-                "name": settings.project,
-                "description": "SphereLabel demo: synthetic mangrove scans",
-                "schema_name": "mangrove3d",
-                "grid": {"step_v_deg": settings.step_deg, "step_h_deg": settings.step_deg},
-                "stacks": list(settings.stacks),
-            },
-        )
-        pid = int(made["id"])
-        reply = self.http.put(f"/projects/{pid}/guideline", json={"markdown": guideline})
-        if reply.status_code not in (404, 405):  # an older server without guidelines: skip
-            self._check(reply, "set the guideline")
-        return pid
+            pid = int(projects[settings.project])
+        else:
+            made = self.post(
+                "/projects",
+                {
+                    "name": settings.project,
+                    "description": "SphereLabel demo: synthetic mangrove scans",
+                    "schema_name": "mangrove3d",
+                    "grid": {"step_v_deg": settings.step_deg, "step_h_deg": settings.step_deg},
+                    "stacks": list(settings.stacks),
+                },
+            )
+            pid = int(made["id"])
+        path = f"/projects/{pid}/guideline"
+        current = self.http.get(path)
+        if current.status_code == 200 and not current.json()["markdown"].strip():
+            self._check(self.http.put(path, json={"markdown": guideline}), "set the guideline")
+        return pid  # a curator's guideline is kept; a server without guidelines is fine too
 
     def import_scans(self, pid: int, files: list[Path]) -> None:
         """Register every file of the import folder that is not a scan of the project yet."""
