@@ -60,7 +60,8 @@ def test_demo_pipeline_end_to_end_then_reuse(tmp_path: Path) -> None:
             assert [v.status.value for v in versions] == ["active"]
             preds = session.scalars(sa.select(Prediction.scan_id)).all()
             assert sorted(preds) == sorted(s.id for s in scans)
-            assert session.scalar(sa.select(sa.func.count()).select_from(ReviewItem)) > 0
+            items = session.scalar(sa.select(sa.func.count()).select_from(ReviewItem))
+            assert items is not None and items > 0
             for scan in scans:
                 head = labels_service.head(session, scan)
                 assert head is not None and head.source is LabelSource.seed
