@@ -224,8 +224,6 @@ def load_projected(directory: str | Path, *, mmap: bool = False) -> ProjectedSca
 
 def load_point_features(directory: str | Path) -> PointFeatures | None:
     """Stage 1's per-point features saved next to the cube, or None when the folder has none."""
-    from .features import PointFeatures
-
     folder = Path(directory)
     path = folder / POINT_FEATURES
     try:
@@ -239,15 +237,24 @@ def load_point_features(directory: str | Path) -> PointFeatures | None:
         table = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise ScanReadError(f"cannot read {POINT_FEATURES}: {exc}", path=folder) from exc
-    if list(table.shape) != entry.get("shape") or table.shape[1:] != (len(POINT_FEATURE_COLUMNS),):
+    if list(table.shape) != entry.get("shape"):
         raise ScanReadError(f"{POINT_FEATURES} has shape {table.shape}", path=folder)
-    eig = np.ascontiguousarray(table[:, 3:6])
+    return unpack_point_features(table)
+
+
+def unpack_point_features(table: np.ndarray) -> PointFeatures:
+    """PointFeatures from an (N, 8) point_features.npy table (e.g. a stored ingest artefact)."""
+    from .features import PointFeatures
+
+    if table.ndim != 2 or table.shape[1] != len(POINT_FEATURE_COLUMNS):
+        raise ScanReadError(f"{POINT_FEATURES} has shape {table.shape}, expected (N, 8)")
+    eig = np.ascontiguousarray(table[:, 3:6], dtype=np.float32)
     return PointFeatures(
-        normals=np.ascontiguousarray(table[:, 0:3]),
+        normals=np.ascontiguousarray(table[:, 0:3], dtype=np.float32),
         eigenvalues=eig,
         neighbor_count=table[:, 6].astype(np.int32),
         valid=np.isfinite(eig[:, 2]),
-        radius=np.ascontiguousarray(table[:, 7]),
+        radius=np.ascontiguousarray(table[:, 7], dtype=np.float32),
     )
 
 
