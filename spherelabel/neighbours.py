@@ -109,7 +109,7 @@ def build_index(xyz: np.ndarray) -> SpatialIndex:
 
 
 @nb.njit(cache=True, inline="always")
-def _box_gap2(lo: np.ndarray, hi: np.ndarray, a: int, b: int) -> float:
+def box_gap2(lo: np.ndarray, hi: np.ndarray, a: int, b: int) -> float:
     """Smallest squared distance between boxes a and b (float64 of exact float32 differences)."""
     d2 = 0.0
     for ax in range(3):
@@ -149,7 +149,7 @@ def candidate_leaves(
     while top > 0:
         top -= 1
         cur = stack[top]
-        if lo[cur, 0] > hi[cur, 0] or _box_gap2(lo, hi, cur, node) > r2:
+        if lo[cur, 0] > hi[cur, 0] or box_gap2(lo, hi, cur, node) > r2:
             continue
         if cur >= p2:
             out[count] = cur - p2
@@ -213,7 +213,7 @@ def tighten_candidates(
     for c in range(nc):
         lf = cand[c]
         cand[kept] = lf
-        kept += _box_gap2(lo, hi, node, p2 + lf) <= bound
+        kept += box_gap2(lo, hi, node, p2 + lf) <= bound
     return kept, bound
 
 

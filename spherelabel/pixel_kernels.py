@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)
 def stretch_into(x: np.ndarray, lo: float, hi: float, floor: float, out: np.ndarray) -> int:
     """out = floor + (1 − floor) · clip((x − lo) / (hi − lo), 0, 1) for (Nv,) float32 ``x``;
     floor where ``x`` is not finite. Returns how many were not finite. Needs hi > lo."""
@@ -22,7 +22,7 @@ def stretch_into(x: np.ndarray, lo: float, hi: float, floor: float, out: np.ndar
     gain = np.float32((1.0 - floor) / (hi - lo))
     floor32 = np.float32(floor)
     bad = 0
-    for i in nb.prange(x.shape[0]):
+    for i in range(x.shape[0]):
         v = x[i]
         if math.isfinite(v):
             out[i] = min(max(v - lo32, np.float32(0.0)), span32) * gain + floor32
@@ -32,7 +32,7 @@ def stretch_into(x: np.ndarray, lo: float, hi: float, floor: float, out: np.ndar
     return bad
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)
 def normals_to_rgb(
     normals: np.ndarray, rotation: np.ndarray, saturation: float, floor: float, out: np.ndarray
 ) -> None:
@@ -43,7 +43,7 @@ def normals_to_rgb(
     by f(n) = v − v·s·clip(min(k, 4 − k), 0, 1), k = (n + 6h) mod 6, n = 5, 3, 1; then scaled
     into [floor, 1]. ``out``: (Nv, 3) float32.
     """
-    for i in nb.prange(normals.shape[0]):
+    for i in range(normals.shape[0]):
         a, b, c = np.float64(normals[i, 0]), np.float64(normals[i, 1]), np.float64(normals[i, 2])
         nx = rotation[0, 0] * a + rotation[0, 1] * b + rotation[0, 2] * c
         ny = rotation[1, 0] * a + rotation[1, 1] * b + rotation[1, 2] * c
@@ -61,16 +61,20 @@ def normals_to_rgb(
             out[i, ch] = floor + (1.0 - floor) * f
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True)
 def affine3(x: np.ndarray, matrix: np.ndarray, shift: np.ndarray) -> np.ndarray:
     """(N, C) float32 ``x`` @ (C, 3) float64 ``matrix`` − (3,) ``shift`` -> (N, 3) float32
     (float64 sums; a tall-skinny product kept off BLAS, whose threads are slow under load)."""
     n, c = x.shape
     out = np.empty((n, 3), dtype=np.float32)
-    for i in nb.prange(n):
-        for j in range(3):
-            s = 0.0
-            for a in range(c):
-                s += np.float64(x[i, a]) * matrix[a, j]
-            out[i, j] = s - shift[j]
+    for i in range(n):
+        s0 = s1 = s2 = 0.0
+        for a in range(c):
+            v = np.float64(x[i, a])
+            s0 += v * matrix[a, 0]
+            s1 += v * matrix[a, 1]
+            s2 += v * matrix[a, 2]
+        out[i, 0] = s0 - shift[0]
+        out[i, 1] = s1 - shift[1]
+        out[i, 2] = s2 - shift[2]
     return out

@@ -10,10 +10,11 @@ blocks of B float64 points. Per query point:
    quickselect keeps the k nearest by (squared distance, key) with key = the input index, so ties
    are broken by index whatever the tiling or visiting order.
 
-The bound is first tried at the farthest of the previous point's k nearest from this point
-(``reach_of``): those k points lie within it, so it holds the k nearest, and Morton neighbours
-are close, so it is tight. Far fewer points are scanned and selected from; exact, since a bound
-is only kept when it holds k points. Distances are float64 from the float32 coordinates.
+The bound is first tried at 1.3 × the previous point's squared k-th distance (Morton neighbours
+are near), then at the farthest of the previous point's k nearest from this point (``reach_of``:
+those k points lie within it, so it surely holds k), and only then at the group's bound. Far
+fewer points are scanned and selected from; exact, since a bound is only kept when it holds k
+points. Distances are float64 from the float32 coordinates.
 
 The per-thread buffers travel as one tuple (``new_workspace``), and both kernels (this module's
 ``nearest_within`` and spherelabel.covariance's features) drive the same three steps:
@@ -91,48 +92,48 @@ def gather_blocks(
 
 
 @nb.njit(cache=True, inline="always")
-def _less(sd: np.ndarray, sk: np.ndarray, a: int, b: int) -> bool:
-    return sd[a] < sd[b] or (sd[a] == sd[b] and sk[a] < sk[b])
+def _less(sd: np.ndarray, so: np.ndarray, ck: np.ndarray, a: int, b: int) -> bool:
+    return sd[a] < sd[b] or (sd[a] == sd[b] and ck[so[a]] < ck[so[b]])
 
 
 @nb.njit(cache=True, inline="always")
-def _swap(sd: np.ndarray, so: np.ndarray, sk: np.ndarray, a: int, b: int) -> None:
+def _swap(sd: np.ndarray, so: np.ndarray, a: int, b: int) -> None:
     sd[a], sd[b] = sd[b], sd[a]
     so[a], so[b] = so[b], so[a]
-    sk[a], sk[b] = sk[b], sk[a]
 
 
 @nb.njit(cache=True)
-def _select(sd: np.ndarray, so: np.ndarray, sk: np.ndarray, n: int, kth: int) -> None:
+def _select(sd: np.ndarray, so: np.ndarray, ck: np.ndarray, n: int, kth: int) -> None:
     """Reorder the first n entries so that entry ``kth`` (0-based) is the kth smallest by
-    (distance, key) and every entry before it is smaller (Hoare quickselect; keys are unique)."""
+    (distance, key) and every entry before it is smaller (Hoare quickselect; keys are unique;
+    the key of entry i is ck[so[i]])."""
     left, right = 0, n - 1
     while True:
         if right <= left + 1:
-            if right == left + 1 and _less(sd, sk, right, left):
-                _swap(sd, so, sk, left, right)
+            if right == left + 1 and _less(sd, so, ck, right, left):
+                _swap(sd, so, left, right)
             return
         mid = (left + right) >> 1
-        _swap(sd, so, sk, mid, left + 1)
-        if _less(sd, sk, right, left):
-            _swap(sd, so, sk, left, right)
-        if _less(sd, sk, right, left + 1):
-            _swap(sd, so, sk, left + 1, right)
-        if _less(sd, sk, left + 1, left):
-            _swap(sd, so, sk, left, left + 1)
+        _swap(sd, so, mid, left + 1)
+        if _less(sd, so, ck, right, left):
+            _swap(sd, so, left, right)
+        if _less(sd, so, ck, right, left + 1):
+            _swap(sd, so, left + 1, right)
+        if _less(sd, so, ck, left + 1, left):
+            _swap(sd, so, left, left + 1)
         i, j = left + 1, right
-        pd, pk = sd[left + 1], sk[left + 1]
+        pd, pk = sd[left + 1], ck[so[left + 1]]
         while True:
             i += 1
-            while sd[i] < pd or (sd[i] == pd and sk[i] < pk):
+            while sd[i] < pd or (sd[i] == pd and ck[so[i]] < pk):
                 i += 1
             j -= 1
-            while sd[j] > pd or (sd[j] == pd and sk[j] > pk):
+            while sd[j] > pd or (sd[j] == pd and ck[so[j]] > pk):
                 j -= 1
             if j < i:
                 break
-            _swap(sd, so, sk, i, j)
-        _swap(sd, so, sk, left + 1, j)
+            _swap(sd, so, i, j)
+        _swap(sd, so, left + 1, j)
         if j >= kth:
             right = j - 1
         if j <= kth:
@@ -162,11 +163,11 @@ def _scan(
     bound: float,
     sd: np.ndarray,
     so: np.ndarray,
-    sk: np.ndarray,
 ) -> int:
-    """(distance², block position, key) of the candidates within the bound of (x, y, z), in
-    sd/so/sk; returns their count. A run's box is tested first, then its leaves' (dense regions
-    have hundreds of candidate leaves); each leaf's B points are appended without branching."""
+    """(distance², block position) of the candidates within the bound of (x, y, z), in sd/so
+    (their keys: ck[so], looked up only to break ties); returns their count. A run's box is
+    tested first, then its leaves' (dense regions have hundreds of candidate leaves); each
+    leaf's B points are appended without branching."""
     npass = 0
     for r in range(runs):
         if _box_gap(rbox, r, x, y, z) > bound:
@@ -184,7 +185,6 @@ def _scan(
             d = dx * dx + dy * dy + dz * dz
             sd[n] = d
             so[n] = o + u
-            sk[n] = ck[o + u]
             n += d <= bound
     return n
 
@@ -195,7 +195,7 @@ Workspace = tuple  # see new_workspace
 @nb.njit(cache=True)
 def new_workspace(n_leaves: int, size: int) -> Workspace:
     """The per-thread buffers of a search over a tree of ``n_leaves`` leaves: (stack, cand, far,
-    cbox, rbox, rstart, passing, cpts, ck, sd, so, sk); the point buffers hold ``size`` points
+    cbox, rbox, rstart, passing, cpts, ck, sd, so); the point buffers hold ``size`` points
     and grow in ``open_group``."""
     return (
         np.empty(128, dtype=np.int64),
@@ -208,7 +208,6 @@ def new_workspace(n_leaves: int, size: int) -> Workspace:
         np.empty((3, size), dtype=np.float64),
         np.empty(size, dtype=np.int64),
         np.empty(size, dtype=np.float64),
-        np.empty(size, dtype=np.int64),
         np.empty(size, dtype=np.int64),
     )
 
@@ -228,7 +227,7 @@ def open_group(
 
     Returns (workspace, number of runs, the group's squared search bound: within it each of
     its points has its ``need`` nearest, or every point within the radius)."""
-    stack, cand, far, cbox, rbox, rstart, passing, cpts, ck, sd, so, sk = ws
+    stack, cand, far, cbox, rbox, rstart, passing, cpts, ck, sd, so = ws
     m = pts.shape[0]
     gr2 = group_bound(lo, hi, m, group, need, r2)
     nc = candidate_leaves(lo, hi, group, gr2, stack, cand)
@@ -239,8 +238,7 @@ def open_group(
         ck = np.empty(size, dtype=np.int64)
         sd = np.empty(size, dtype=np.float64)
         so = np.empty(size, dtype=np.int64)
-        sk = np.empty(size, dtype=np.int64)
-        ws = (stack, cand, far, cbox, rbox, rstart, passing, cpts, ck, sd, so, sk)
+        ws = (stack, cand, far, cbox, rbox, rstart, passing, cpts, ck, sd, so)
     runs = gather_blocks(pts, key, lo, hi, cand, nc, cbox, cpts, ck, rbox, rstart)
     return ws, runs, gr2
 
@@ -288,38 +286,38 @@ def neighbourhood(
     far fewer leaves are scanned and candidates selected from. Still exact whatever ``guess``:
     it is only kept when it holds ``need`` points. Returns (n, r_i).
     """
-    _, _, _, cbox, rbox, rstart, passing, cpts, ck, sd, so, sk = ws
+    _, _, _, cbox, rbox, rstart, passing, cpts, ck, sd, so = ws
     sure = reach_of(ws, prev, need, x, y, z)  # before so[] is overwritten
     n = -1
     if 0.0 < guess < (min(bound, sure) if sure > 0.0 else bound):
-        n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, guess, sd, so, sk)
+        n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, guess, sd, so)
         if n < need:
             n = -1
     if n < 0 and 0.0 < sure < bound:
-        n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, sure, sd, so, sk)
+        n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, sure, sd, so)
         if n < need:  # cannot happen (the same arithmetic), kept for exactness
             n = -1
     if n < 0:
-        n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, bound, sd, so, sk)
+        n = _scan(x, y, z, runs, rbox, rstart, cbox, passing, cpts, ck, bound, sd, so)
     if n > need:
-        _select(sd, so, sk, n, need - 1)
+        _select(sd, so, ck, n, need - 1)
         n = need
     reach = sd[need - 1] if n == need else 0.0
     radius = 0.0
     if adaptive:
         dk = np.inf
         if n > k:
-            _select(sd, so, sk, n, k)  # entry k: the k-th neighbour (entry 0 is the point)
+            _select(sd, so, ck, n, k)  # entry k: the k-th neighbour (entry 0 is the point)
             dk = np.sqrt(sd[k])
         radius = min(max(scale * dk, r_min), r_max)
         rr = radius * radius
         kept = 0
         for i in range(n):
-            sd[kept], so[kept], sk[kept] = sd[i], so[i], sk[i]
+            sd[kept], so[kept] = sd[i], so[i]
             kept += sd[i] <= rr
         n = kept
         if n > cap:
-            _select(sd, so, sk, n, cap - 1)
+            _select(sd, so, ck, n, cap - 1)
             n = cap
     return n, radius, reach
 
@@ -352,14 +350,14 @@ def _knn_kernel(
                 n, _, reach = neighbourhood(
                     x, y, z, ws, runs, gr2, guess, n, k, k, False, 0, 0.0, 0.0, 0.0
                 )
-                sd, so, sk = ws[9], ws[10], ws[11]
+                ck, sd, so = ws[8], ws[9], ws[10]
                 for a in range(1, n):  # insertion sort by (distance, key): n <= k is small
                     b = a
-                    while b > 0 and _less(sd, sk, b, b - 1):
-                        _swap(sd, so, sk, b, b - 1)
+                    while b > 0 and _less(sd, so, ck, b, b - 1):
+                        _swap(sd, so, b, b - 1)
                         b -= 1
                 for t in range(n):
-                    out_j[s, t] = sk[t]
+                    out_j[s, t] = ck[so[t]]
                     out_d[s, t] = math.sqrt(sd[t])
     return out_j, out_d
 
