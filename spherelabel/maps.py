@@ -305,7 +305,12 @@ def build_cube(
     elif wanted:
         base = np.stack([values[c] for g in BASE_SET for c in GROUPS[g]], axis=1)
         for code, fit in _components(base, pixels, params, wanted, probe).items():
-            stats[code] = {**fit.info, "mean": fit.mean.tolist(), "matrix": fit.matrix.tolist()}
+            stats[code] = {
+                **fit.info,
+                "fit_pixels": len(pixels) if probe is None else len(probe),  # seeded sample
+                "mean": fit.mean.tolist(),
+                "matrix": fit.matrix.tolist(),
+            }
             for name, column in zip(GROUPS[code], fit.apply(base).T, strict=True):
                 values[name] = stretch(column, params, name, notes, probe)
     progress(0.9, "maps: cube")

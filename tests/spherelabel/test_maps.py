@@ -200,6 +200,11 @@ def test_fits_are_deterministic(scene: tuple[Scan, Projection, PointFeatures]) -
     a = build_cube(scan, proj, feats, stacks=["PCA", "MNF", "ICA"], params=params)
     b = build_cube(scan, proj, feats, stacks=["PCA", "MNF", "ICA"], params=params)
     np.testing.assert_array_equal(a.data, b.data)
+    valid = int(a.valid.sum())
+    assert valid > 5000  # so the fits saw the bounded sample, not every pixel
+    for code in ("PCA", "MNF", "ICA"):
+        assert a.manifest["statistics"][code]["fit_pixels"] == 5000
+    assert a.manifest["maps"]["fit_samples"] == 5000 and a.manifest["maps"]["seed"] == 0
 
 
 def _two_point_pixel() -> tuple[Scan, Projection]:
