@@ -281,10 +281,12 @@ def neighbourhood(
 ) -> tuple[int, float, float]:
     """The capped neighbourhood of (x, y, z): its block positions in so[:n] (workspace ``ws``).
 
-    ``bound`` is the group's search bound, which holds the ``need`` nearest; ``guess`` a smaller
-    squared distance that holds them too (``reach_of`` the previous point), tried first so that
-    far fewer leaves are scanned and candidates selected from. Still exact whatever ``guess``:
-    it is only kept when it holds ``need`` points. Returns (n, r_i).
+    ``bound`` is the group's search bound, which holds the ``need`` nearest. Two smaller bounds
+    are tried first, so that far fewer leaves are scanned and candidates selected from:
+    ``guess`` (1.3 × the previous point's reach; usually enough) and then ``reach_of`` the
+    previous point's neighbourhood, the first ``prev`` entries of so[] (surely enough when
+    ``prev >= need``). Exact whatever they are: a bound is only kept when it holds ``need``
+    points. Returns (n, r_i, this point's squared ``need``-th distance or 0.0 if it has fewer).
     """
     _, _, _, cbox, rbox, rstart, passing, cpts, ck, sd, so = ws
     sure = reach_of(ws, prev, need, x, y, z)  # before so[] is overwritten
