@@ -195,7 +195,9 @@ def _tile_features(
     out_nrm = np.empty((m, 3), dtype=np.float32)
     out_cnt = np.zeros(m, dtype=np.int32)
     out_rad = np.zeros(m, dtype=np.float32)
-    chunks = np.array_split(groups, max(1, min(16, len(groups) // 256)))
+    # >= 2048 groups (~131 k points) per call: each parallel launch costs milliseconds when
+    # the machine is loaded, which small scans felt; more calls only refine the progress
+    chunks = np.array_split(groups, max(1, min(16, len(groups) // 2048)))
     threads = nb.get_num_threads()
     # chunk size 1: work units are handed out one at a time, so a thread paused by the OS (these
     # machines are shared) does not hold the others up
