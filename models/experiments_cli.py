@@ -15,7 +15,7 @@ from spherelabel.errors import ConfigError
 CPU_MEMBERS = "unet_tiny,segformer_mitb0,deeplabv3p_mnv2"
 
 SIMULATE_EPILOG = """\
-CPU defaults (about 20 min on 2 cores, docs/benchmarks.md): 4 pool + 2 test synthetic mangrove
+CPU defaults (6.5 min measured on 2 cores, docs/benchmarks.md): 4 pool + 2 test synthetic mangrove
 scans on a 1° grid (135 x 360), members unet_tiny, segformer_mitb0, deeplabv3p_mnv2 on
 IRZ_N3_CAP, 400 seed pixels per scan, 3 rounds of 4000 pixels, 8 epochs from scratch then 2 per
 fine-tune (reference 14 epochs); the strategies and data-efficiency sizes run in 2 processes of

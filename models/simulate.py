@@ -24,7 +24,7 @@ round 0 is one job per member; with ``workers`` > 1 they run in that many spawne
 with ``threads // workers`` torch threads: on a small CPU box, two 1-thread processes finish the
 same work much sooner than one 2-thread process (small convolutions scale poorly over threads,
 and a second thread waits whenever another job preempts it). Results do not depend on
-``workers``: every job seeds its own generators.
+``workers`` beyond floating-point rounding (thread counts): every job seeds its generators.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ CPU_MEMBERS: tuple[str, ...] = ("unet_tiny", "segformer_mitb0", "deeplabv3p_mnv2
 
 
 class SimulateParams(BaseModel):
-    """Benchmark settings; the defaults run in about 20 min on 2 CPU cores (docs/benchmarks.md).
+    """Benchmark settings; the defaults ran in 6.5 min on 2 CPU cores (docs/benchmarks.md).
 
     A GPU runs the paper's scale (``spherelabel simulate --help`` lists the settings): 0.25° grid,
     12 pool + 4 test scans, the paper's three members, 40 epochs, 5 rounds of 100 000 pixels,
