@@ -134,11 +134,10 @@ def heatmap(
     ax.set_xticks(np.arange(len(cols)), cols, rotation=45, ha="right", fontsize=8)
     ax.set_yticks(np.arange(len(rows)), rows, fontsize=8)
     if m.size <= 400:
-        finite = m[np.isfinite(m)]
-        mid = (finite.min() + finite.max()) / 2 if finite.size else 0.0
         for (i, j), v in np.ndenumerate(m):
             if np.isfinite(v):
-                colour = "white" if v < mid else "black"
+                r, g, b, _ = im.cmap(im.norm(v))  # text contrasts with its cell, whatever the map
+                colour = "black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white"
                 ax.text(j, i, format(v, fmt), ha="center", va="center", fontsize=7, color=colour)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
