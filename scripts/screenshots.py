@@ -110,6 +110,10 @@ def viewer_shot(pw: Any, args: argparse.Namespace, out: Path) -> Path | None:
             print(f"screenshots: viewer not captured ({exc.__class__.__name__}: {exc})")
             return None
         page.wait_for_timeout(args.viewer_wait_ms)  # the point cloud streams in
+        close = page.locator(".mantine-Notification-closeButton")  # the "software WebGL" notice
+        for k in range(close.count()):
+            close.nth(k).click()
+        page.wait_for_timeout(500)
         path = out / "guide_viewer.png"
         page.screenshot(path=str(path))
         return path
