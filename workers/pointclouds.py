@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import sqlalchemy as sa
@@ -26,6 +26,7 @@ from pydantic import ValidationError
 from server.db import Job, LabelSource, LabelVersion, Scan
 from server.errors import ApiError
 from server.schemas.jobs import ExportPayload, RefinePayload
+from server.services import artefacts as artefacts_service
 from server.services import labels as labels_service
 from server.services import projects as projects_service
 from server.storage import Storage
@@ -34,6 +35,11 @@ from spherelabel.progress import ProgressFn, scaled
 
 from .context import WorkerContext
 from .jobrun import JobFailed, JobRun, Outcome, execute
+
+if TYPE_CHECKING:  # numba-compiled; imported lazily at run time
+    from sqlalchemy.orm import Session
+
+    from spherelabel.features import PointFeatures
 
 
 def read_points(storage: Storage, scan: Scan, grid: dict[str, Any]) -> tuple[Any, Any]:
@@ -53,6 +59,17 @@ def read_points(storage: Storage, scan: Scan, grid: dict[str, Any]) -> tuple[Any
     return points, project(points.scanner_xyz(), GridParams.model_validate(grid))
 
 
+def stage1_features(storage: Storage, session: Session, scan_id: int) -> PointFeatures | None:
+    """The scan's Stage 1 per-point features stored by ingest (PointFeatures), or None for a scan
+    ingested before they were stored (Stage 3 then recomputes them)."""
+    from spherelabel.projected import POINT_FEATURES, unpack_point_features
+
+    sha = artefacts_service.scan_blobs(session, scan_id=scan_id).get(POINT_FEATURES)
+    if sha is None:
+        return None
+    return unpack_point_features(np.asarray(storage.load_array(sha)))
+
+
 def _stage3(
     points: Any,
     projection: Any,
@@ -60,7 +77,9 @@ def _stage3(
     refine: dict[str, Any],
     void: int | None,
     progress: ProgressFn,
+    stage1: PointFeatures | None = None,
 ) -> Any:
+    """Stage 3 of one scan; ``stage1``: its stored PointFeatures (same points, same order)."""
     from spherelabel.refine import RefineParams, stage3
 
     try:
@@ -73,6 +92,7 @@ def _stage3(
         points.scanner_xyz(),
         intensity=points.intensity,
         refine_params=params,
+        stage1=stage1 if stage1 is not None and len(stage1.valid) == len(points) else None,
         progress=progress,
     )
 
@@ -112,10 +132,13 @@ def refine_body(run: JobRun, job: Job) -> Outcome:
             raise JobFailed(exc.detail) from None
         schema = projects_service.class_schema(scan.project)
         grid = dict(scan.project.grid)
+        stage1 = stage1_features(storage, session, scan.id)
     run.progress(0.05, "reading the points")
     points, projection = read_points(storage, scan, grid)
     options = {"rf": payload.method == "rf", **payload.options}
-    result = _stage3(points, projection, mask, options, schema.void, scaled(run.progress, 0.1, 0.9))
+    result = _stage3(
+        points, projection, mask, options, schema.void, scaled(run.progress, 0.1, 0.9), stage1
+    )
     run.check()
     with ctx.db.session_factory() as session:
         current = session.get(Scan, payload.scan_id)
@@ -178,9 +201,10 @@ def export_body(run: JobRun, job: Job) -> Outcome:
             mask = labels_service.load_mask(storage, row)
             schema = projects_service.class_schema(scan.project)
             grid, name = dict(scan.project.grid), scan.name
+            stage1 = stage1_features(storage, session, scan_id)
         part(0.05, f"reading {name}")
         points, projection = read_points(storage, scan, grid)
-        result = _stage3(points, projection, mask, {}, schema.void, scaled(part, 0.1, 0.85))
+        result = _stage3(points, projection, mask, {}, schema.void, scaled(part, 0.1, 0.85), stage1)
         safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name) or f"scan{scan_id}"
         with storage.temp_dir() as tmp:
             out = Path(tmp)

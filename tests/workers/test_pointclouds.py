@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sqlalchemy as sa
 
-from server.db import Job, JobStatus, JobType, LabelSource, LabelVersion, ModelVersion
+from server.db import Job, JobStatus, JobType, LabelSource, LabelVersion, ModelVersion, Scan
 from server.schemas.jobs import EvaluatePayload, ExportPayload, RefinePayload
 
 from .conftest import Env
@@ -60,3 +60,19 @@ def test_evaluate_scores_the_active_version(env: Env) -> None:
             sa.select(ModelVersion).where(ModelVersion.project_id == env.project_id)
         )
         assert version.metrics["evaluation"]["job_id"] == job_id
+
+
+def test_refine_reuses_the_stored_stage1_features(env: Env) -> None:
+    from spherelabel.features import FeatureParams, compute_features
+    from workers.pointclouds import read_points, stage1_features
+
+    scan = env.scans()[0]
+    with env.ctx.db.session_factory() as session:
+        stored = stage1_features(env.ctx.storage, session, scan.id)
+        row = session.get(Scan, scan.id)
+        assert row is not None
+        points, _ = read_points(env.ctx.storage, row, dict(row.project.grid))
+    assert stored is not None and len(stored.valid) == len(points)
+    fresh = compute_features(points.scanner_xyz(), FeatureParams(**row.project.features))
+    assert (stored.valid == fresh.valid).all()
+    assert abs(stored.eigenvalues[stored.valid] - fresh.eigenvalues[fresh.valid]).max() < 1e-5
