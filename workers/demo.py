@@ -27,6 +27,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,14 +39,34 @@ REAL_SCAN = Path(__file__).resolve().parents[1].parent / "shared/data/tls"
 REAL_SCAN_FILE = "rtls_riegl_vz400i_single_scan.laz"
 
 
-def register(subparsers: Any) -> None:
-    from .demo_steps import DemoSettings
+@dataclass(frozen=True)
+class DemoSettings:
+    """What the demo builds: the project's grid and stacks and the first training's recipe.
 
+    The defaults aim at a first run of about 10 minutes on 2 idle CPU cores (docs/benchmarks.md,
+    "demo": 916 CPU-seconds measured): a 0.5° grid (270 × 720 pixels), the three demo-size members
+    on the IRZ stack for 3 epochs, trained in parallel with one torch thread each.
+    """
+
+    project: str = "demo"
+    step_deg: float = 0.5
+    stacks: tuple[str, ...] = ("IRZ_raw", "IRZ", "N3", "CAP", "IRZ_N3_CAP")
+    members: tuple[str, ...] = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
+    train_stack: str = "IRZ"
+    epochs: int = 3
+    seed_patches: int = 4
+    seed_side: int = 9
+
+
+def register(subparsers: Any) -> None:
     d = DemoSettings()
     p = subparsers.add_parser(
         "demo",
         help="the whole job on synthetic mangrove scans, then the app (reuses what exists)",
-        description=__doc__.splitlines()[0],
+        description=(
+            "The whole job on synthetic mangrove scans (ingest, seed labels, the first ensemble, "
+            "predictions, review queue), then the app and the 3D viewer; reuses what exists."
+        ),
     )
     p.add_argument("--dir", type=Path, default=Path("data/demo"), help="demo folder (data/demo)")
     p.add_argument("--scans", type=int, default=DEFAULT_SCANS, help="synthetic scans (12)")
@@ -148,8 +169,6 @@ class _Clock:
 def run(args: argparse.Namespace) -> int:
     from spherelabel.errors import ConfigError
 
-    from .demo_steps import DemoSettings
-
     if args.scans < 1:
         raise ConfigError(f"--scans must be at least 1, got {args.scans}")
     if args.epochs < 1:
@@ -196,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _pipeline(
     args: argparse.Namespace,
-    settings: Any,
+    settings: DemoSettings,
     root: Path,
     files: list[Path],
     env: dict[str, str],

@@ -14,9 +14,8 @@ import io
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import numpy as np
@@ -26,30 +25,15 @@ from spherelabel.progress import cli_bar
 
 from .demo_seeds import seed_mask, seeded_pixels
 
+if TYPE_CHECKING:
+    from .demo import DemoSettings
+
 FINISHED = {"succeeded", "failed", "cancelled"}
 POLL_S = 0.5
 
 
 class DemoError(SphereLabelError):
     """A demo step failed (a job failed, the server refused a request)."""
-
-
-@dataclass(frozen=True)
-class DemoSettings:
-    """What the demo builds: the project's grid and stacks and the first training's recipe.
-
-    The defaults fit the first run into about 10 minutes on 2 CPU cores: a 0.5° grid (270 × 720
-    pixels), the three demo-size members on the IRZ stack for a few epochs, one torch thread each.
-    """
-
-    project: str = "demo"
-    step_deg: float = 0.5
-    stacks: tuple[str, ...] = ("IRZ_raw", "IRZ", "N3", "CAP", "IRZ_N3_CAP")
-    members: tuple[str, ...] = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
-    train_stack: str = "IRZ"
-    epochs: int = 3
-    seed_patches: int = 4
-    seed_side: int = 9
 
 
 def _bar_enabled() -> bool:
