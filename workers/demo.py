@@ -193,6 +193,9 @@ def run(args: argparse.Namespace) -> int:
         **os.environ,
         "SPHERELABEL_DATA_DIR": str(app.resolve()),
         "SPHERELABEL_IMPORT_DIR": str(scans_dir.resolve()),
+        # the demo's own SQLite database and queue, whatever a .env of a real deployment says
+        "SPHERELABEL_DATABASE_URL": "",
+        "SPHERELABEL_QUEUE_URL": "",
     }
     subprocess.run(_cli("db", "upgrade"), env=env, check=True, capture_output=True)
     # "already exists" on a second run is fine: the account is the same

@@ -40,7 +40,7 @@ def build_viewer_folders(
     client: DemoClient, app_dir: Path, import_dir: Path, out: Path, scans: list[dict]
 ) -> Path:
     """Write ``out/data``, ``out/masks``, ``out/predictions`` for ``scans``; returns ``out``."""
-    settings = Settings(data_dir=app_dir)
+    settings = Settings(data_dir=app_dir, database_url="", queue_url="")  # the demo's SQLite
     db, storage = Database.from_settings(settings), Storage(settings.data_dir)
     try:
         with db.session_factory() as session:
