@@ -60,10 +60,10 @@ def enqueue(settings: Settings | None, job_ids: Iterable[int]) -> None:
     rows stay queued and the next sweep of any worker enqueues them."""
     if settings is None:
         return
-    from workers.queue import enqueue_job  # Huey and the settings only: no torch, no models
-
     for job_id in job_ids:
         try:
+            from workers.queue import enqueue_job  # Huey and the settings only: no torch
+
             enqueue_job(settings, job_id)
         except Exception:  # any queue failure: the row is the source of truth
             log.warning("could not enqueue job %s; the workers' sweep will", job_id, exc_info=True)

@@ -8,10 +8,11 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
-from pydantic import BaseModel
+from pydantic import BaseModel, TypeAdapter
 from sqlalchemy.exc import IntegrityError
 
-from server.db import Job, JobStatus, JobType, ModelStatus, ModelVersion
+from server.db import Job, JobStatus, JobType, ModelStatus, ModelVersion, User
+from server.schemas.jobs import JobCreate
 from server.services import jobs as jobs_service
 from server.services import models as models_service
 from server.settings import Settings
@@ -331,3 +332,19 @@ def test_export_job_files_download(
     ).json()
     r = client.get(f"/api/v1/jobs/{plain['id']}/files/tree.ply", headers=curator.headers)
     assert r.status_code == 404 and "export" in r.json()["detail"]
+
+
+def test_a_queue_that_is_down_does_not_fail_the_submission(
+    client: TestClient, curator: Account, settings: Settings, caplog: pytest.LogCaptureFixture
+) -> None:
+    project = new_project(client, curator)
+    down = settings.model_copy(update={"queue_url": "redis://127.0.0.1:1/0"})  # nothing listens
+    body = TypeAdapter(JobCreate).validate_python(
+        {"type": "evaluate", "payload": {"project_id": project["id"]}}
+    )
+    factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
+    with factory() as s:
+        user = s.get(User, curator.id)
+        assert user is not None
+        job = jobs_service.submit_job(s, body=body, user=user, settings=down)
+    assert job.status is JobStatus.queued and "could not enqueue" in caplog.text
