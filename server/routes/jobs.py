@@ -56,6 +56,10 @@ def list_jobs(
     type: JobType | None = None,
     project_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
     scan_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
+    parent_id: Annotated[
+        int | None, Query(ge=1, le=MAX_ID, description="the member jobs of this train job")
+    ] = None,
+    top_level: Annotated[bool, Query(description="leave out ensemble members' jobs")] = False,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[JobRead]:
@@ -66,6 +70,8 @@ def list_jobs(
         type=type,
         project_id=project_id,
         scan_id=scan_id,
+        parent_id=parent_id,
+        top_level=top_level,
         limit=limit,
         offset=offset,
     )

@@ -138,9 +138,13 @@ def list_jobs(
     type: JobType | None = None,
     project_id: int | None = None,
     scan_id: int | None = None,
+    parent_id: int | None = None,
+    top_level: bool = False,
     limit: int = 100,
     offset: int = 0,
 ) -> list[Job]:
+    """Newest first; ``parent_id``: the member jobs of that train job; ``top_level``: no member
+    jobs."""
     q = sa.select(Job).order_by(Job.id.desc()).limit(limit).offset(offset)
     if status is not None:
         q = q.where(Job.status == status)
@@ -150,6 +154,10 @@ def list_jobs(
         q = q.where(Job.project_id == project_id)
     if scan_id is not None:
         q = q.where(Job.scan_id == scan_id)
+    if parent_id is not None:
+        q = q.where(Job.parent_id == parent_id)
+    if top_level:
+        q = q.where(Job.parent_id.is_(None))
     return list(session.scalars(q))
 
 

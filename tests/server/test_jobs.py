@@ -259,6 +259,12 @@ def test_member_jobs_point_at_their_parent(client: TestClient, curator: Account)
         assert s.get(Job, parent["id"]).parent_id is None  # type: ignore[union-attr]
     got = client.get(f"/api/v1/jobs/{child.id}", headers=curator.headers).json()
     assert got["parent_id"] == parent["id"] and parent["parent_id"] is None
+    pid = {"project_id": project["id"]}
+    members = client.get("/api/v1/jobs", params={**pid, "parent_id": parent["id"]},
+                         headers=curator.headers).json()  # fmt: skip
+    top = client.get("/api/v1/jobs", params={**pid, "top_level": True}, headers=curator.headers)
+    assert [j["id"] for j in members] == [child.id]
+    assert [j["id"] for j in top.json()] == [parent["id"]]
 
 
 def test_a_version_is_registered_once_per_job(client: TestClient, curator: Account) -> None:
