@@ -5,10 +5,11 @@ Steps, each skipped when its result already exists (so a second run is up in sec
 1. synthesise the mangrove scans (per-point ground truth) into ``DIR/scans``, and add the real
    Riegl scan of ``../shared/data`` when it is there (no labels);
 2. start the API server and a worker (one torch thread per job slot) on ``DIR/app``;
-3. create the demo project with its annotation guideline and import the scans: the worker
-   ingests them (projection, features, feature maps);
-4. replace each synthetic scan's imported ground truth by *seed labels* (a few patches per
-   class): the ground truth stays the ``ground_truth`` layer and the evaluation reference;
+3. create the demo project with its annotation guideline and import the scans with
+   ``import_labels=false``: the worker ingests them (projection, features, feature maps) and
+   keeps each synthetic scan's ground truth as the ``ground_truth`` layer only (the evaluation
+   reference), never as labels;
+4. save *seed labels* (a few patches per class, cut from the ground truth) as label version 1;
 5. queue the first train job (the demo-size ensemble, members trained by the worker), whose join
    promotes the version and predicts every scan, which builds the review queue;
 6. link the viewer's folders to the stored artefacts, start the 3D viewer, print URLs and login.

@@ -115,7 +115,11 @@ class DemoClient:
         known = {s["name"] for s in self.get(f"/projects/{pid}/scans")}
         for path in files:
             if path.stem not in known:
-                self.post(f"/projects/{pid}/scans/import", {"path": path.name, "name": path.stem})
+                self.post(
+                    f"/projects/{pid}/scans/import",
+                    # the ground truth stays a layer: the annotators start from seeds
+                    {"path": path.name, "name": path.stem, "import_labels": False},
+                )
 
     def scans(self, pid: int) -> list[dict[str, Any]]:
         return list(self.get(f"/projects/{pid}/scans"))
@@ -154,17 +158,18 @@ class DemoClient:
 
     # -- labels ---------------------------------------------------------------------------------
     def seed(self, scans: list[dict[str, Any]], settings: DemoSettings, void_id: int) -> int:
-        """Save seed labels over every scan whose current labels are its imported ground truth.
+        """Save seed labels (label version 1) on every scan with a ground truth and no labels yet.
 
         Returns the number of scans seeded now (0 on a second run).
         """
-        todo = []
-        for s in scans:
-            versions = self.get(f"/scans/{s['id']}/labels/versions", limit=1)
-            if versions and versions[0]["source"] == "import":
-                todo.append((s, versions[0]["version"]))
+        todo = [
+            s
+            for s in scans
+            if s["head_version"] == 0
+            and self.get(f"/scans/{s['id']}")["stats"].get("ingest", {}).get("has_ground_truth")
+        ]
         with cli_bar("seed labels", enabled=_bar_enabled()) as bar:
-            for k, (s, head) in enumerate(todo):
+            for k, s in enumerate(todo):
                 base = f"/scans/{s['id']}/layers"
                 truth = self.array(f"{base}/ground_truth.npy").astype(np.uint8)
                 void = self.array(f"{base}/density.npy") == 0
@@ -176,7 +181,7 @@ class DemoClient:
                 _write_png(mask, png)
                 reply = self.http.put(
                     f"/scans/{s['id']}/labels",
-                    headers={"If-Match": f'"{head}"'},
+                    headers={"If-Match": '"0"'},
                     files={"mask": ("seed.png", png.getvalue(), "image/png")},
                     data={
                         "source": "seed",

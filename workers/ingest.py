@@ -4,7 +4,8 @@
 wiring calls it with the worker's session factory and storage. It moves the job queued -> running
 -> succeeded | failed | cancelled, reports progress (which is also the heartbeat) and leaves the
 scan ``ready`` with its artefacts, or ``failed`` with the reason. Ground-truth labels that came
-with the file become label version 1 (source ``import``) of a scan that has no labels yet.
+with the file become label version 1 (source ``import``) of a scan that has no labels yet, unless
+the upload said ``import_labels=false`` (they then stay the ground-truth layer only).
 Idempotent: running it again replaces the scan's artefact rows (blobs are content-addressed).
 """
 
@@ -70,6 +71,7 @@ class _Inputs:
     grid: dict[str, Any]
     features: dict[str, Any]
     maps: dict[str, Any]
+    import_labels: bool  # labels of the file -> label version 1 (else ground-truth layer only)
 
 
 @dataclass
@@ -143,6 +145,7 @@ def _claim_scan(session: Session, job: Job) -> _Inputs | None:
         grid=scan.project.grid,
         features=features,
         maps=scan.project.maps,
+        import_labels=bool(job.payload.get("import_labels", True)),
     )
     begin_write(session)
     session.execute(
@@ -251,7 +254,7 @@ def _commit(
         scan.height, scan.width = out.shape
         scan.stats = {**scan.stats, "ingest": out.stats}
         session.commit()
-        if out.ground_truth is None or scan.head_version != 0:
+        if out.ground_truth is None or not inputs.import_labels or scan.head_version != 0:
             return None
         row = labels_service.save_version(
             session,

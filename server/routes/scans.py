@@ -58,6 +58,10 @@ async def upload_scan(
         ),
     ],
     name: Annotated[ScanName | None, Query(description="scan name (default: file stem)")] = None,
+    import_labels: Annotated[
+        bool,
+        Query(description="the file's labels become label version 1; false: ground truth only"),
+    ] = True,
 ) -> list[ScanRead]:
     """Upload a scan file as the raw request body (streamed to disk, size-limited).
 
@@ -96,6 +100,7 @@ async def upload_scan(
                     filename=filename,
                     name=name,
                     user=user,
+                    import_labels=import_labels,
                 )
                 return service.to_reads(session, scans)
 
@@ -127,6 +132,7 @@ def import_scan(
         relative=body.path,
         name=body.name,
         user=user,
+        import_labels=body.import_labels,
     )
     return service.to_reads(session, scans)
 

@@ -19,6 +19,11 @@ class _Payload(BaseModel):
 
 class IngestPayload(_Payload):
     scan_id: int
+    import_labels: bool = Field(
+        True,
+        description="labels in the source file become label version 1 (source import); false "
+        "keeps them only as the ground-truth layer (labelling from scratch, evaluation)",
+    )
 
 
 class FeaturesPayload(_Payload):

@@ -21,6 +21,11 @@ class ScanImport(BaseModel):
         description="file path relative to the server's import folder"
     )
     name: ScanName | None = Field(None, description="scan name; default: the reader's (file stem)")
+    import_labels: bool = Field(
+        True,
+        description="the file's labels become label version 1; false keeps them only as the "
+        "ground-truth layer",
+    )
 
 
 class ImportFile(BaseModel):

@@ -86,10 +86,12 @@ def register_file(
     filename: str,
     name: str | None,
     user: User,
+    import_labels: bool = True,
 ) -> list[Scan]:
     """Validate the complete temp file of ``writer``, store it, add scans + ingest jobs.
 
     The writer is committed only once the file parsed; rows are added in one transaction.
+    ``import_labels``: the file's labels become label version 1 (else only the ground truth).
     """
     project = projects_service.get_project(session, project_id=project_id)
     session.commit()  # no transaction stays open while the file is parsed
@@ -99,7 +101,9 @@ def register_file(
         os.link(writer.temp_path, named)  # the readers look at the suffix
         fmt, summaries = _parse(named, settings)  # labels are mapped at ingest
     blob = writer.commit()
-    return _add_scans(session, settings, project, blob, safe, fmt, summaries, name, user)
+    return _add_scans(
+        session, settings, project, blob, safe, fmt, summaries, name, user, import_labels
+    )
 
 
 def _add_scans(
@@ -112,6 +116,7 @@ def _add_scans(
     summaries: list[dict[str, object]],
     name: str | None,
     user: User,
+    import_labels: bool,
 ) -> list[Scan]:
     begin_write(session)  # the parse took a while: start a fresh transaction as a writer
     rows = []
@@ -139,7 +144,7 @@ def _add_scans(
         jobs = [
             jobs_service.new_job(
                 type=JobType.ingest,
-                payload=IngestPayload(scan_id=scan.id),
+                payload=IngestPayload(scan_id=scan.id, import_labels=import_labels),
                 user=user,
                 project_id=project.id,
                 scan_id=scan.id,
@@ -180,6 +185,7 @@ def register_import(
     relative: str,
     name: str | None,
     user: User,
+    import_labels: bool = True,
 ) -> list[Scan]:
     path = import_path(settings, relative)
     projects_service.get_project(session, project_id=project_id)
@@ -198,6 +204,7 @@ def register_import(
             filename=path.name,
             name=name,
             user=user,
+            import_labels=import_labels,
         )
     finally:
         writer.discard()

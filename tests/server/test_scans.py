@@ -36,7 +36,10 @@ def test_upload_stores_the_file_byte_identical_and_queues_an_ingest_job(
     assert stored.read_bytes() == data
     job = client.get(f"/api/v1/jobs/{scan['ingest_job_id']}", headers=curator.headers)
     if job.status_code != 404:  # the jobs router may not be mounted in every build
-        assert job.json()["type"] == "ingest" and job.json()["payload"] == {"scan_id": scan["id"]}
+        assert job.json()["type"] == "ingest" and job.json()["payload"] == {
+            "scan_id": scan["id"],
+            "import_labels": True,
+        }
 
 
 def test_ingest_makes_the_scan_ready_with_layers_and_imported_labels(
@@ -54,6 +57,28 @@ def test_ingest_makes_the_scan_ready_with_layers_and_imported_labels(
     assert 0 < detail["labelled_pct"] <= 100
     listed = client.get(f"/api/v1/projects/{project['id']}/scans", headers=curator.headers).json()
     assert [s["id"] for s in listed] == [scan["id"]]
+
+
+def test_import_labels_false_keeps_the_ground_truth_as_a_layer_only(
+    client: TestClient, curator: Account, synthetic_ply: Path
+) -> None:
+    project = new_project(client, curator)
+    r = client.post(
+        f"/api/v1/projects/{project['id']}/scans",
+        params={"filename": synthetic_ply.name, "import_labels": "false"},
+        content=synthetic_ply.read_bytes(),
+        headers={**curator.headers, "Content-Type": "application/octet-stream"},
+    )
+    assert r.status_code == 201, r.text
+    (scan,) = r.json()
+    ingest(client, int(scan["ingest_job_id"]))
+    detail = client.get(f"/api/v1/scans/{scan['id']}", headers=curator.headers).json()
+    assert detail["status"] == "ready" and detail["head_version"] == 0
+    assert detail["stats"]["ingest"]["has_ground_truth"]
+    layer = client.get(
+        f"/api/v1/scans/{scan['id']}/layers/ground_truth.npy", headers=curator.headers
+    )
+    assert layer.status_code == 200 and layer.content[:6] == b"\x93NUMPY"
 
 
 def test_a_second_run_of_the_same_job_does_nothing(

@@ -14,9 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sqlalchemy as sa
+from PIL import Image
 
 from server.db import LabelSource, LabelVersion, ModelVersion, Prediction, ReviewItem, Scan
 from server.db.session import Database
+from server.services import artefacts as artefacts_service
 from server.services import labels as labels_service
 from server.settings import Settings
 from server.storage import Storage
@@ -64,16 +66,18 @@ def test_demo_pipeline_end_to_end_then_reuse(tmp_path: Path) -> None:
             assert items is not None and items > 0
             for scan in scans:
                 head = labels_service.head(session, scan)
-                assert head is not None and head.source is LabelSource.seed
+                assert head is not None and head.source is LabelSource.seed and head.version == 1
                 seed = labels_service.load_mask(storage, head)
-                truth_row = session.scalar(
+                # the ground truth is a layer, never a label version a revert could bring back
+                imported = session.scalar(
                     sa.select(LabelVersion).where(
                         LabelVersion.scan_id == scan.id,
                         LabelVersion.source == LabelSource.imported,
                     )
                 )
-                assert truth_row is not None
-                truth = labels_service.load_mask(storage, truth_row)
+                assert imported is None
+                truth_sha = artefacts_service.scan_blobs(session, scan_id=scan.id)["labels.png"]
+                truth = np.asarray(Image.open(storage.path(truth_sha)))
                 seeded = (seed != UNLABELLED) & (truth != 0)
                 # sparse seeds that agree with the ground truth, not the ground truth itself
                 assert 0 < seeded.sum() < 0.2 * np.count_nonzero(truth != 0)
