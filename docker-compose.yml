@@ -68,7 +68,9 @@ services:
 
   viewer:
     <<: *app
-    command: ["spherelabel", "viewer", "--host", "0.0.0.0", "--port", "8080"]
+    # reads projected-scan folders (`spherelabel project FILE --out /data/viewer/NAME`); it does not
+    # read the server's database and blob store (see docs/deploy.md)
+    command: ["spherelabel", "viewer", "--data", "/data/viewer", "--host", "0.0.0.0", "--port", "8080"]
     ports:
       - "8080:8080"
 

@@ -64,7 +64,10 @@ class TrainOptions(BaseModel):
 class TrainPayload(_Payload):
     project_id: Annotated[int, Field(ge=1, le=MAX_ID)]
     scan_ids: Ids = Field(default_factory=list, description="training scans; empty = all labelled")
-    members: Annotated[int, Field(ge=1, le=32)] = 5
+    members: Annotated[int, Field(ge=1, le=32)] = Field(
+        3, description="ensemble size; without options.member_names the three default members "
+        "(U-Net, DeepLabV3+, SegFormer) are cycled"
+    )
     epochs: Annotated[int, Field(ge=1, le=10_000)] = 50
     base_model_version_id: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(
         None, description="fine-tune from this version instead of training from scratch"
@@ -143,7 +146,7 @@ JobCreate = Annotated[
     FeaturesJob | TrainJob | PredictJob | RefineJob | ExportJob | EvaluateJob,
     Field(
         discriminator="type",
-        examples=[{"type": "train", "payload": {"project_id": 1, "members": 5, "epochs": 50}}],
+        examples=[{"type": "train", "payload": {"project_id": 1, "members": 3, "epochs": 50}}],
     ),
 ]
 

@@ -20,8 +20,12 @@ const when = (iso) => (iso ? new Date(iso).toLocaleString() : "—");
 /** @param {any} metrics */
 function metricText(metrics) {
   if (!metrics || typeof metrics !== "object") return "—";
-  const keys = ["miou", "oacc", "macc", "auprc", "ece"].filter((k) => typeof metrics[k] === "number");
-  return keys.length ? keys.map((k) => `${k} ${Number(metrics[k]).toFixed(3)}`).join(" · ") : "—";
+  // a model version keeps its validation scores under "val" and the decisive one as "val_miou"
+  const val = metrics.val && typeof metrics.val === "object" ? metrics.val : {};
+  const flat = { ...val, ...metrics, miou: metrics.val_miou ?? metrics.miou ?? val.miou };
+  const names = [["miou", "mIoU"], ["oacc", "oAcc"], ["macc", "mAcc"], ["auprc_mi", "AUPRC MI"], ["ece", "ECE"]];
+  const shown = names.filter(([k]) => typeof flat[k] === "number");
+  return shown.length ? shown.map(([k, label]) => `${label} ${Number(flat[k]).toFixed(3)}`).join(" · ") : "—";
 }
 
 /** @param {HTMLElement} root @param {{id: number|null}} params */
@@ -42,8 +46,8 @@ export async function mount(root, { id }) {
   /** @type {number|undefined} */
   let pollTimer;
 
-  const members = h("input", { id: "train-members", type: "number", min: 1, max: 32, value: 5, title: "Ensemble members" });
-  const epochs = h("input", { id: "train-epochs", type: "number", min: 1, max: 10000, value: 50, title: "Epochs" });
+  const members = h("input", { id: "train-members", type: "number", min: 1, max: 32, value: 3, title: "Ensemble members" });
+  const epochs = h("input", { id: "train-epochs", type: "number", min: 1, max: 10000, value: 5, title: "Epochs (a CPU worker: 2-5; early stopping ends sooner)" });
   const baseModel = h("select", { id: "train-base", title: "Start from scratch or fine-tune a version" }, h("option", { value: "" }, "from scratch"));
   const jobsBody = h("tbody", { id: "jobs-body" });
   const modelsBody = h("tbody", { id: "models-body" });
