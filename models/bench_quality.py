@@ -38,7 +38,12 @@ def register_bench(bench_subparsers: Any) -> None:
     p.add_argument("--members", default=",".join(DEMO_ENSEMBLE), metavar="A,B,C")
     p.add_argument("--stack", default="IRZ_N3", help="feature stack")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process (1)")
-    p.add_argument("--jobs", type=int, default=2, help="members trained at once (2 processes)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        help="members trained at once, one process each (default: all of them, so each member "
+        "gets the whole time budget; with fewer, the last ones get what is left)",
+    )
     p.add_argument("--epochs", type=int, default=25)
     p.add_argument(
         "--budget-s",
@@ -175,8 +180,11 @@ def _train_members(
     tiles: Any,
     budget_s: float,
 ) -> tuple[list[Any], dict[str, Any], float]:
-    """Members trained ``args.jobs`` at a time in spawned processes of ``args.threads`` torch
-    threads each (members are independent); (loaded members, timings, wall seconds)."""
+    """Members trained ``args.jobs`` (default all) at a time in spawned processes of
+    ``args.threads`` torch threads each (members are independent); (loaded members, timings,
+    wall seconds). Three one-thread processes share two cores without the slowdown a
+    multi-threaded torch suffers under contention, and none waits for a free slot while the
+    budget runs out."""
     import multiprocessing
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
@@ -196,7 +204,8 @@ def _train_members(
     deadline = time.time() + budget_s
     with tempfile.TemporaryDirectory() as tmp:
         outs = [str(Path(tmp) / f"{n}.pt") for n in names]
-        pool = ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn"))
+        jobs = args.jobs or len(names)
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
         with pool:
             futures = [
                 pool.submit(
@@ -443,7 +452,8 @@ def run(args: argparse.Namespace) -> int:
     table += "\n\nEnsemble per-class IoU (test):\n\n" + "\n".join(f"- {c}" for c in classes)
     notes = (
         f"Demo-size members ({args.members}), stack {args.stack}, random init, CPU, members "
-        f"trained {args.jobs} at a time in separate processes of {args.threads} torch thread(s), "
+        f"trained {args.jobs or 'all'} at a time in separate processes of {args.threads} torch "
+        "thread(s), "
         f"Adam lr {args.lr}, at most {args.epochs} epochs ({args.kitti_epochs} for KITTI), early "
         f"stopping patience {args.patience} on validation mIoU (on training loss for KITTI: one "
         f"training frame), no epoch started after {args.budget_s:g} s of the synthetic training "
