@@ -48,7 +48,7 @@ def register_bench(bench_subparsers: Any) -> None:
     p.add_argument(
         "--budget-s",
         type=float,
-        default=900.0,
+        default=1000.0,
         help="wall-clock budget of the synthetic training phase: no epoch starts after it",
     )
     p.add_argument("--patience", type=int, default=5)
@@ -56,7 +56,7 @@ def register_bench(bench_subparsers: Any) -> None:
     p.add_argument("--step", type=float, default=0.5, help="synthetic grid step (degrees)")
     p.add_argument("--scans", default="8,2,4", help="synthetic train,val,test scan counts")
     p.add_argument("--kitti-epochs", type=int, default=40)
-    p.add_argument("--kitti-budget-s", type=float, default=300.0)
+    p.add_argument("--kitti-budget-s", type=float, default=240.0)
     p.add_argument("--kitti-dir", type=Path, default=KITTI_DIR)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
