@@ -30,7 +30,7 @@ def scan_blobs(session: Session, *, scan_id: int) -> dict[str, str]:
     q = sa.select(Artefact.name, Artefact.sha256).where(
         Artefact.scan_id == scan_id, Artefact.prediction_id.is_(None)
     )
-    return {name: sha for name, sha in session.execute(q).tuples()}
+    return {name: sha for name, sha in session.execute(q)}
 
 
 def prediction_blob(session: Session, *, prediction_id: int, name: str) -> str | None:
