@@ -20,7 +20,9 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-SCREENSHOTS = ROOT / "docs" / "img"
+# The tests' screenshots prove the page renders; they never overwrite the docs' images, which
+# scripts/screenshots.py takes of the real demo. Set the variable to keep them somewhere.
+SCREENSHOTS = Path(os.environ.get("SPHERELABEL_SCREENSHOT_DIR", "/tmp/spherelabel-e2e-screenshots"))
 PASSWORD = "correct horse battery"
 USERS = {"ana": "annotator", "bob": "annotator", "cora": "curator", "root": "admin"}
 GRID = {"step_v_deg": 1.0, "step_h_deg": 1.0}  # 135 x 360: ingest in seconds
