@@ -233,9 +233,11 @@ class DemoClient:
 
             self.follow(f"train {len(settings.members)} members ({settings.epochs} epochs)", family)
             parent = self.get(f"/jobs/{parent_id}")
-            predict_id = parent["result"].get("predict_job_id")
-            if predict_id is not None:
-                self.follow("predict + review queue", lambda: [self.get(f"/jobs/{predict_id}")])
+            result = parent["result"] or {}
+            ids = result.get("predict_job_ids") or [result.get("predict_job_id")]
+            ids = [int(i) for i in ids if i is not None]  # the refresh: jobs of <= 5 scans each
+            if ids:
+                self.follow("predict + review queue", lambda: [self.get(f"/jobs/{i}") for i in ids])
         self._finish_predictions(pid)
         active = [m for m in self.get(f"/projects/{pid}/models") if m["status"] == "active"]
         if not active:

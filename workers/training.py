@@ -208,6 +208,7 @@ def _plan(run: JobRun, session: Session, job: Job) -> None:
             "fusion": opts.fusion,
             "pseudo_threshold": opts.pseudo_threshold,
             "pseudo_weight": opts.pseudo_weight,
+            "time_budget_s": opts.time_budget_s,
         },
         "options": opts.model_dump(),
     }
@@ -317,6 +318,7 @@ def member_body(run: JobRun, job: Job) -> Outcome:
         fusion=params["fusion"],
         pseudo_threshold=params["pseudo_threshold"],
         pseudo_weight=params["pseudo_weight"],
+        time_budget_s=params.get("time_budget_s"),  # absent in jobs planned before the option
         seed=spec["seed"],
         device=ctx.device,
     )

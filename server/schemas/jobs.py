@@ -42,6 +42,11 @@ class TrainOptions(BaseModel):
     stack: str | None = Field(default=None, description="default: the base version's, IRZ_N3_CAP")
     val_fraction: float = Field(default=0.2, ge=0, lt=1)
     patience: int = Field(default=5, ge=1)
+    time_budget_s: float | None = Field(
+        default=None, gt=0, le=7 * 86400,
+        description="per member: no new epoch starts after this many seconds (early stopping "
+        "still applies); bounds a CPU worker's retrain",
+    )  # fmt: skip
     lr: float = Field(default=1e-3, gt=0)
     batch_size: int = Field(default=5, ge=2)
     n_tiles: int = Field(default=5, ge=1)
@@ -65,8 +70,9 @@ class TrainPayload(_Payload):
     project_id: Annotated[int, Field(ge=1, le=MAX_ID)]
     scan_ids: Ids = Field(default_factory=list, description="training scans; empty = all labelled")
     members: Annotated[int, Field(ge=1, le=32)] = Field(
-        3, description="ensemble size; without options.member_names the three default members "
-        "(U-Net, DeepLabV3+, SegFormer) are cycled"
+        3,
+        description="ensemble size; without options.member_names the three default members "
+        "(U-Net, DeepLabV3+, SegFormer) are cycled",
     )
     epochs: Annotated[int, Field(ge=1, le=10_000)] = 50
     base_model_version_id: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(

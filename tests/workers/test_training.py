@@ -130,3 +130,11 @@ def test_a_version_that_may_not_be_promoted_stays_a_candidate(env: Env) -> None:
     assert plan["base_model_version_id"] == v1.id
     assert [m["init_sha256"] for m in plan["members"]] == [m["weights_sha256"] for m in v1.members]
     assert env.job(first).result["plan"]["base_model_version_id"] is None
+
+
+def test_time_budget_option_ends_each_member_after_the_epoch_that_spends_it(env: Env) -> None:
+    job_id = train(env, epochs=4, time_budget_s=1e-3, refresh=False)
+    env.drain()
+    job = env.job(job_id)
+    assert job.status is JobStatus.succeeded, (job.message, job.error)
+    assert [env.job(i).result["epochs_run"] for i in child_ids(job)] == [1, 1]
