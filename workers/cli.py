@@ -56,7 +56,10 @@ def register_bench(bench_subparsers: Any) -> None:
     p.add_argument("--stack", default="IRZ", help="feature stack of the members (default IRZ)")
     p.add_argument("--epochs", type=int, default=2)
     p.add_argument(
-        "--concurrency", type=int, default=2, help="worker slots (parallel jobs; default 2)"
+        "--concurrency",
+        type=int,
+        default=3,
+        help="worker slots (parallel jobs; default 3: every member at once, one thread each)",
     )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads per slot (default 1)")
     p.add_argument("--work", type=Path, metavar="DIR", help="keep the data here (default: temp)")
