@@ -198,7 +198,13 @@ def test_a_new_job_is_put_on_the_queue(
 
 def test_train_options_are_checked_at_submission(client: TestClient, curator: Account) -> None:
     project = new_project(client, curator)
-    for options in ({"lr": -1.0}, {"surprise": 1}, {"fusion": "late"}, {"batch_size": 1}, {"time_budget_s": 0}):
+    for options in (
+        {"lr": -1.0},
+        {"surprise": 1},
+        {"fusion": "late"},
+        {"batch_size": 1},
+        {"time_budget_s": 0},
+    ):
         body = {"type": "train", "payload": {"project_id": project["id"], "options": options}}
         r = client.post("/api/v1/jobs", json=body, headers=curator.headers)
         assert r.status_code == 422, (options, r.text)
