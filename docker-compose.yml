@@ -66,11 +66,23 @@ services:
               count: 1
               capabilities: [gpu]
 
+  # One shot before the viewer: the project's stored scans (links to the ingest's artefacts),
+  # current masks and the active model's predictions as the viewer's folders. A snapshot:
+  # `docker compose run --rm viewer-folders` and restart the viewer to refresh it.
+  viewer-folders:
+    <<: *app
+    command: ["spherelabel", "viewer-folders", "--project", "${VIEWER_PROJECT:-demo}", "--out", "/data/viewer"]
+    depends_on:
+      server:
+        condition: service_healthy
+    restart: "no"
+
   viewer:
     <<: *app
-    # reads projected-scan folders (`spherelabel project FILE --out /data/viewer/NAME`); it does not
-    # read the server's database and blob store (see docs/deploy.md)
-    command: ["spherelabel", "viewer", "--data", "/data/viewer", "--host", "0.0.0.0", "--port", "8080"]
+    command: ["spherelabel", "viewer", "--data", "/data/viewer/data", "--masks", "/data/viewer/masks", "--predictions", "/data/viewer/predictions", "--host", "0.0.0.0", "--port", "8080"]
+    depends_on:
+      viewer-folders:
+        condition: service_completed_successfully
     ports:
       - "8080:8080"
 

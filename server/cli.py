@@ -9,6 +9,7 @@ import secrets
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from spherelabel.errors import ConfigError, SphereLabelError
@@ -48,6 +49,18 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     up.set_defaults(func=_db_upgrade)
     cur = db_sub.add_parser("current", help="print the database's migration revision")
     cur.set_defaults(func=_db_current)
+
+    vf = sub.add_parser(
+        "viewer-folders",
+        help="write a project's scans, current masks and predictions as the 3D viewer's folders",
+        description="Links each ready scan's stored artefacts and source file (no second "
+        "projection) into OUT/data, writes OUT/masks and OUT/predictions (the active model "
+        "version); then run `spherelabel viewer --data OUT/data --masks OUT/masks "
+        "--predictions OUT/predictions`. A snapshot: run it again to refresh.",
+    )
+    vf.add_argument("--project", required=True, help="project name or id")
+    vf.add_argument("--out", required=True, type=Path, help="folder to write")
+    vf.set_defaults(func=_viewer_folders)
 
 
 def register_bench(bench_sub: argparse._SubParsersAction[Any]) -> None:
@@ -99,6 +112,15 @@ def _api_errors(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.N
             raise SphereLabelError(exc.detail) from None
 
     return run
+
+
+def _viewer_folders(args: argparse.Namespace) -> int:
+    from server.settings import get_settings
+    from server.viewer_folders import write_viewer_folders
+
+    names = write_viewer_folders(get_settings(), args.project, args.out)
+    print(f"{len(names)} scan(s) under {args.out}: {', '.join(names) or 'none ready yet'}")
+    return 0
 
 
 def _serve(args: argparse.Namespace) -> int:

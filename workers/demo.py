@@ -12,7 +12,8 @@ Steps, each skipped when its result already exists (so a second run is up in sec
 4. save *seed labels* (a few patches per class, cut from the ground truth) as label version 1;
 5. queue the first train job (the demo-size ensemble, members trained by the worker), whose join
    promotes the version and predicts every scan, which builds the review queue;
-6. link the viewer's folders to the stored artefacts, start the 3D viewer, print URLs and login.
+6. write the viewer's folders from the stored artefacts (``server.viewer_folders``), start the
+   3D viewer, print URLs and login.
 
 Ctrl+C (or SIGTERM) stops every process it started.
 """
@@ -226,11 +227,12 @@ def _pipeline(
     procs: list[subprocess.Popen[bytes]],
     clock: _Clock,
 ) -> int:
+    from server.settings import Settings
+    from server.viewer_folders import write_viewer_folders
     from spherelabel.schemas import load_schema
 
     from .demo_guideline import GUIDELINE
     from .demo_steps import DemoClient
-    from .demo_viewer import build_viewer_folders
 
     app = root / "app"
     base = f"http://127.0.0.1:{args.port}"
@@ -249,7 +251,9 @@ def _pipeline(
             f"model version {version['version']}, val mIoU {version['metrics'].get('val_miou')}",
         )
         items = client.review_count(pid)
-        viewer = build_viewer_folders(client, app, root / "scans", root / "viewer", scans)
+        viewer = root / "viewer"
+        own = Settings(data_dir=app, database_url="", queue_url="")  # the demo's SQLite, not .env's
+        write_viewer_folders(own, str(pid), viewer)
         procs.append(
             _start(
                 _cli(

@@ -24,7 +24,7 @@ def _is_setting(name: str) -> bool:
     return False
 
 
-@pytest.mark.parametrize("service", ["server", "worker", "worker-gpu", "viewer"])
+@pytest.mark.parametrize("service", ["server", "worker", "worker-gpu", "viewer-folders", "viewer"])
 def test_service_command_parses_with_the_cli(service: str) -> None:
     command = _services()[service]["command"]
     assert command[0] == "spherelabel"
