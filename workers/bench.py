@@ -282,12 +282,12 @@ def _phases(ctx: Any, parent: Any) -> tuple[dict[str, float], list[Any], list[An
 
 def _baseline(ctx: Any, parent: Any, args: argparse.Namespace) -> dict[str, float]:
     """The loop's member trainings called directly (same plan), seconds per member."""
-    from models.tiling import TileParams
-    from models.train import TrainParams, train_member
+    from models.train import train_member
     from server.db import Project, Scan
     from server.services import projects as projects_service
 
     from .samples import labelled_sample
+    from .training import member_params
 
     plan = parent.result["plan"]
     with ctx.db.session_factory() as session:
@@ -310,16 +310,7 @@ def _baseline(ctx: Any, parent: Any, args: argparse.Namespace) -> dict[str, floa
     with tempfile.TemporaryDirectory() as tmp:
         for spec in plan["members"]:
             init = spec.get("init_sha256")
-            params = TrainParams(
-                epochs=p["epochs"],
-                patience=p["patience"],
-                lr=p["lr"],
-                batch_size=p["batch_size"],
-                tiles=TileParams(**p["tiles"]),
-                fusion=p["fusion"],
-                seed=spec["seed"],
-                device="cpu",
-            )
+            params = member_params(p, seed=spec["seed"], device="cpu")
             t0 = time.perf_counter()
             train_member(
                 spec["name"],

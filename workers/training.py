@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import sqlalchemy as sa
@@ -44,6 +44,9 @@ from .jobrun import JobCancelled, JobFailed, JobRun, Outcome, execute
 from .queue import queued_job_ids
 from .samples import human_version, labelled_sample, project_scans
 
+if TYPE_CHECKING:
+    from models.train import TrainParams
+
 DEFAULT_MEMBERS = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
 DEFAULT_STACK = "IRZ_N3_CAP"
 
@@ -57,6 +60,27 @@ class MemberPayload(BaseModel):
     parent_job_id: int
     member_index: int
     member: str
+
+
+def member_params(params: dict[str, Any], *, seed: int, device: str) -> TrainParams:
+    """One member's TrainParams from a train plan's ``params`` (the member job and the loop
+    benchmark's direct baseline train with exactly these)."""
+    from models.tiling import TileParams
+    from models.train import TrainParams
+
+    return TrainParams(
+        epochs=params["epochs"],
+        patience=params["patience"],
+        lr=params["lr"],
+        batch_size=params["batch_size"],
+        tiles=TileParams(**params["tiles"]),
+        fusion=params["fusion"],
+        pseudo_threshold=params["pseudo_threshold"],
+        pseudo_weight=params["pseudo_weight"],
+        time_budget_s=params.get("time_budget_s"),  # absent in jobs planned before the option
+        seed=seed,
+        device=device,
+    )
 
 
 def is_member(job: Job) -> bool:
@@ -267,8 +291,7 @@ def run_member(ctx: WorkerContext, job: Job) -> None:
 
 def member_body(run: JobRun, job: Job) -> Outcome:
     from models.registry import get_member_spec
-    from models.tiling import TileParams
-    from models.train import EpochReport, TrainParams, train_member
+    from models.train import EpochReport, train_member
 
     ctx, payload = run.ctx, MemberPayload.model_validate(job.payload)
     storage = ctx.storage
@@ -308,20 +331,7 @@ def member_body(run: JobRun, job: Job) -> Outcome:
     if not train:
         raise JobFailed("every training scan of the plan was deleted")
     spec = plan["members"][payload.member_index]
-    params = plan["params"]
-    train_params = TrainParams(
-        epochs=params["epochs"],
-        patience=params["patience"],
-        lr=params["lr"],
-        batch_size=params["batch_size"],
-        tiles=TileParams(**params["tiles"]),
-        fusion=params["fusion"],
-        pseudo_threshold=params["pseudo_threshold"],
-        pseudo_weight=params["pseudo_weight"],
-        time_budget_s=params.get("time_budget_s"),  # absent in jobs planned before the option
-        seed=spec["seed"],
-        device=ctx.device,
-    )
+    train_params = member_params(plan["params"], seed=spec["seed"], device=ctx.device)
     init = spec.get("init_sha256")
     init_path = storage.path(init) if init and storage.exists(init) else None
 

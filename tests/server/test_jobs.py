@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -18,6 +19,19 @@ from server.services import models as models_service
 from server.settings import Settings
 
 from .conftest import Account, new_project
+
+
+def submit_evaluate(
+    client: TestClient, curator: Account, project: dict[str, object]
+) -> dict[str, Any]:
+    """POST an evaluate job of ``project`` (the cheapest job type); its JSON."""
+    r = client.post(
+        "/api/v1/jobs",
+        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
+        headers=curator.headers,
+    )
+    assert r.status_code == 201, r.text
+    return dict(r.json())
 
 
 def test_create_list_get_cancel(client: TestClient, curator: Account, annotator: Account) -> None:
@@ -67,11 +81,7 @@ def test_bad_payloads_and_unknown_references(client: TestClient, curator: Accoun
 
 def test_worker_transitions_are_guarded(client: TestClient, curator: Account) -> None:
     project = new_project(client, curator)
-    job = client.post(
-        "/api/v1/jobs",
-        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
-        headers=curator.headers,
-    ).json()
+    job = submit_evaluate(client, curator, project)
     factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
     with factory() as s:
         assert jobs_service.start_job(s, job_id=job["id"], worker="w1")
@@ -90,11 +100,7 @@ def test_worker_transitions_are_guarded(client: TestClient, curator: Account) ->
 
 def test_finished_job_cannot_be_cancelled(client: TestClient, curator: Account) -> None:
     project = new_project(client, curator)
-    job = client.post(
-        "/api/v1/jobs",
-        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
-        headers=curator.headers,
-    ).json()
+    job = submit_evaluate(client, curator, project)
     factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
     with factory() as s:
         jobs_service.start_job(s, job_id=job["id"])
@@ -109,11 +115,7 @@ def test_server_sent_events_follow_progress_to_the_end(
     client: TestClient, curator: Account, annotator: Account
 ) -> None:
     project = new_project(client, curator)
-    job = client.post(
-        "/api/v1/jobs",
-        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
-        headers=curator.headers,
-    ).json()
+    job = submit_evaluate(client, curator, project)
     factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
 
     def worker() -> None:
@@ -162,11 +164,7 @@ def test_jobs_with_a_stale_heartbeat_are_requeued_then_failed(
     from server.db import Job, utcnow
 
     project = new_project(client, curator)
-    job = client.post(
-        "/api/v1/jobs",
-        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
-        headers=curator.headers,
-    ).json()
+    job = submit_evaluate(client, curator, project)
     factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
     old = utcnow().replace(year=2000)
     for attempt in (1, 2):
@@ -188,11 +186,7 @@ def test_a_new_job_is_put_on_the_queue(
     from workers.queue import build_huey, queued_job_ids
 
     project = new_project(client, curator)
-    job = client.post(
-        "/api/v1/jobs",
-        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
-        headers=curator.headers,
-    ).json()
+    job = submit_evaluate(client, curator, project)
     assert job["id"] in queued_job_ids(build_huey(settings.huey_url))
 
 
@@ -217,11 +211,7 @@ def test_only_the_worker_running_a_job_may_report_and_finish_it(
     client: TestClient, curator: Account
 ) -> None:
     project = new_project(client, curator)
-    job = client.post(
-        "/api/v1/jobs",
-        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
-        headers=curator.headers,
-    ).json()
+    job = submit_evaluate(client, curator, project)
     factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
     with factory() as s:
         assert jobs_service.start_job(s, job_id=job["id"], worker="now")
@@ -337,11 +327,7 @@ def test_export_job_files_download(
     assert r.headers["etag"] == f'"{blob.sha256[:32]}"'
     missing = client.get(f"/api/v1/jobs/{job_id}/files/other.ply", headers=curator.headers)
     assert missing.status_code == 404 and "other.ply" in missing.json()["detail"]
-    plain = client.post(
-        "/api/v1/jobs",
-        json={"type": "evaluate", "payload": {"project_id": project["id"]}},
-        headers=curator.headers,
-    ).json()
+    plain = submit_evaluate(client, curator, project)
     r = client.get(f"/api/v1/jobs/{plain['id']}/files/tree.ply", headers=curator.headers)
     assert r.status_code == 404 and "export" in r.json()["detail"]
 
