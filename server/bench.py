@@ -3,25 +3,23 @@
 Per database (SQLite file, PostgreSQL scratch database): prepare a project with ``scans`` ready
 scans at the paper's 540 × 1440 grid (synthetic feature cubes, previews, a prediction and a review
 queue — ingest itself is not measured), start ``uvicorn server.app:create_app`` as a subprocess,
-then let ``users`` httpx clients in threads, each with its own API token, fetch layer PNGs, save
-masks (GET current → paint a rectangle → PUT with If-Match, retrying on 409) and list the review
-queue for ``seconds``. At the end the version chain of every scan is verified: versions 1..N
-without gaps, each the child of the previous one, and every acknowledged save present with the
-exact mask that was sent. Anchor (same run): the same PNG files served by Starlette's
-StaticFiles under uvicorn with no database and no auth.
+then let ``users`` httpx clients, each in its own process with its own API token, fetch layer
+PNGs, save masks (GET current → paint a rectangle → PUT with If-Match, retrying on 409) and list
+the review queue for ``seconds``. At the end the version chain of every scan is verified:
+versions 1..N without gaps, each the child of the previous one, and every acknowledged save
+present with the exact mask that was sent. Anchor (same run): the same PNG files served by
+Starlette's StaticFiles under uvicorn with no database and no auth, to the same kind of clients.
 """
 
 from __future__ import annotations
 
 import os
-import random
 import secrets
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -74,8 +72,6 @@ def _start(argv: list[str], env: dict[str, str], log_path: Path) -> subprocess.P
 
 def _anchor(folder: Path, seconds: float, users: int, think_ms: float) -> list[float]:
     """Latencies (ms) of the same PNGs from a bare Starlette StaticFiles app under uvicorn."""
-    import httpx
-
     port = _free_port()
     code = (
         "import sys, uvicorn; from starlette.applications import Starlette; "
@@ -86,27 +82,20 @@ def _anchor(folder: Path, seconds: float, users: int, think_ms: float) -> list[f
     proc = _start([sys.executable, "-c", code, str(folder), str(port)], dict(os.environ),
                   folder.parent / "anchor.log")  # fmt: skip
     files = sorted(p.name for p in folder.iterdir())
-    times: list[float] = []
     try:
         _wait_http(f"http://127.0.0.1:{port}/{files[0]}", proc)
-        deadline = time.perf_counter() + seconds
-
-        def run(seed: int) -> None:
-            rng = random.Random(seed)
-            with httpx.Client(base_url=f"http://127.0.0.1:{port}") as c:
-                while time.perf_counter() < deadline:
-                    t0 = time.perf_counter()
-                    c.get(f"/{rng.choice(files)}")
-                    times.append((time.perf_counter() - t0) * 1000)
-                    time.sleep(think_ms / 1000 * rng.uniform(0.5, 1.5))
-
-        threads = [threading.Thread(target=run, args=(i,)) for i in range(users)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+        jobs = [
+            {"base": f"http://127.0.0.1:{port}", "files": files, "seconds": seconds,
+             "think_s": think_ms / 1000, "seed": i}
+            for i in range(users)
+        ]  # fmt: skip
+        logs, _ = run_clients("static", jobs)
     finally:
         _stop(proc)
+    errors = [e for log in logs for e in log.errors]
+    if errors:
+        raise RuntimeError(f"anchor clients failed: {errors[0]}")
+    times = [r.ms for log in logs for r in log.records if r.status == 200]
     return times
 
 
@@ -158,7 +147,12 @@ def _one_database(
         base = f"http://127.0.0.1:{port}"
         try:
             _wait_http(f"{base}/api/v1/health", proc)
-            logs, elapsed = run_clients(base, ctx, ctx["tokens"], seconds, think_ms)
+            jobs = [
+                {"base": base, "token": token, "ctx": ctx, "seconds": seconds,
+                 "think_s": think_ms / 1000, "seed": i}
+                for i, token in enumerate(ctx["tokens"])
+            ]  # fmt: skip
+            logs, elapsed = run_clients("annotator", jobs)
             check = verify(base, ctx["tokens"][0], ctx["scan_ids"], logs)
         finally:
             _stop(proc)
@@ -277,7 +271,7 @@ def run_api_benchmark(
         )
     how = [
         f"`spherelabel bench api --seconds {seconds:g} --users {users}`: {users} simulated",
-        f"annotators (httpx clients in threads, {think_ms:g} ms think time ±50 %) against",
+        f"annotators (an httpx client per process, {think_ms:g} ms think time ±50 %) against",
         f"uvicorn ({server_workers} worker processes) on loopback, {scans} shared scans of",
         "540 × 1440 pixels. Actions: 60 % layer PNG, 20 % mask save (GET + PUT of a",
         "540 × 1440 PNG with If-Match; 409 → reload and retry), 20 % review queue page.",

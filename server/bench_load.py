@@ -1,10 +1,11 @@
-"""The load of ``spherelabel bench api``: simulated annotators (httpx clients in threads) and the
-verification of every scan's label-version chain afterwards."""
+"""The load of ``spherelabel bench api``: simulated annotators (an httpx client per process) and
+the verification of every scan's label-version chain afterwards."""
 
 from __future__ import annotations
 
 import hashlib
 import io
+import queue
 import random
 import threading
 import time
@@ -81,16 +82,25 @@ def _save_once(client: Any, log: ClientLog, rng: random.Random, scan_id: int) ->
         log.conflicts += 1
 
 
-@dataclass
-class _Start:
-    """Every client warms up, then all start together and run until ``deadline``."""
-
-    warm: threading.Barrier
-    deadline: float = 0.0
+def _warm_then_wait(ready: Any, rng: random.Random, think_s: float) -> float:
+    """Pass the start barrier twice (everyone warm, then go) and return the go time: the run's
+    deadline is ``seconds`` from it. The first action waits a random part of one think time, as
+    people do not all click at the same instant (a herd at the go would be the harness's tail)."""
+    ready.wait()
+    ready.wait()
+    go = time.perf_counter()
+    time.sleep(think_s * rng.random())
+    return go
 
 
 def _annotator(
-    base: str, token: str, ctx: dict[str, Any], gate: _Start, think_s: float, seed: int
+    base: str,
+    token: str,
+    ctx: dict[str, Any],
+    ready: Any,
+    seconds: float,
+    think_s: float,
+    seed: int,
 ) -> ClientLog:
     import httpx
 
@@ -101,9 +111,8 @@ def _annotator(
         for sid in scan_ids:  # warm-up (untimed): every layer once, as a browser would
             for name in LAYERS:
                 c.get(f"/api/v1/scans/{sid}/layers/{name}.png")
-        gate.warm.wait()  # the main thread sets the deadline, then passes the barrier last
-        gate.warm.wait()
-        while time.perf_counter() < gate.deadline:
+        deadline = _warm_then_wait(ready, rng, think_s) + seconds
+        while time.perf_counter() < deadline:
             sid = rng.choice(scan_ids)
             pick = rng.random()
             if pick < 0.6:
@@ -121,25 +130,69 @@ def _annotator(
     return log
 
 
-def run_clients(
-    base: str, ctx: dict[str, Any], tokens: list[str], seconds: float, think_ms: float
-) -> tuple[list[ClientLog], float]:
-    logs: list[ClientLog] = [ClientLog() for _ in tokens]
-    gate = _Start(warm=threading.Barrier(len(tokens) + 1))
+def _static_reader(
+    base: str, files: list[str], ready: Any, seconds: float, think_s: float, seed: int
+) -> ClientLog:
+    """The anchor's client: the same think time, plain GETs of static files."""
+    import httpx
 
-    def run(i: int) -> None:
-        logs[i] = _annotator(base, tokens[i], ctx, gate, think_ms / 1000, seed=i)
+    log = ClientLog()
+    rng = random.Random(seed)
+    with httpx.Client(base_url=base, timeout=30) as c:
+        for name in files:
+            c.get(f"/{name}")
+        deadline = _warm_then_wait(ready, rng, think_s) + seconds
+        while time.perf_counter() < deadline:
+            _timed(log, "anchor", c.get, f"/{rng.choice(files)}")
+            time.sleep(think_s * rng.uniform(0.5, 1.5))
+    return log
 
-    threads = [threading.Thread(target=run, args=(i,), daemon=True) for i in range(len(tokens))]
-    for t in threads:
-        t.start()
-    gate.warm.wait()  # all warm
-    gate.deadline = time.perf_counter() + seconds
-    t0 = time.perf_counter()
-    gate.warm.wait()  # go
-    for t in threads:
-        t.join()
-    return logs, time.perf_counter() - t0
+
+_CLIENTS = {"annotator": _annotator, "static": _static_reader}
+
+
+def _client_process(kind: str, index: int, kwargs: dict[str, Any], ready: Any, out: Any) -> None:
+    try:
+        log = _CLIENTS[kind](ready=ready, **kwargs)
+    except Exception as exc:  # reported, not raised: the parent must not wait forever
+        ready.abort()
+        log = ClientLog(errors=[f"client {index}: {type(exc).__name__}: {exc}"])
+    out.put((index, log))
+
+
+def run_clients(kind: str, jobs: list[dict[str, Any]]) -> tuple[list[ClientLog], float]:
+    """One process per simulated user (``kind``: annotator or static; ``jobs``: each user's
+    keyword arguments), so that no user's latency includes another one's turn at a GIL.
+    Every process warms up, then all start together; returns the logs and the wall time."""
+    import multiprocessing as mp
+
+    spawn = mp.get_context("spawn")  # no fork of a process that holds threads or sockets
+    ready = spawn.Barrier(len(jobs) + 1)
+    out = spawn.Queue()
+    procs = [
+        spawn.Process(target=_client_process, args=(kind, i, job, ready, out), daemon=True)
+        for i, job in enumerate(jobs)
+    ]
+    for p in procs:
+        p.start()
+    logs: list[ClientLog] = [ClientLog() for _ in jobs]
+    try:
+        ready.wait()  # all warm
+        t0 = time.perf_counter()
+        ready.wait()  # go
+    except threading.BrokenBarrierError:
+        t0 = time.perf_counter()  # a client failed during warm-up: collect what was reported
+    for _ in procs:
+        try:
+            index, log = out.get(timeout=600)
+        except queue.Empty:  # a client died without reporting: the run is an error
+            logs.append(ClientLog(errors=["a client process died without a report"]))
+            break
+        logs[index] = log
+    elapsed = time.perf_counter() - t0
+    for p in procs:
+        p.join()
+    return logs, elapsed
 
 
 def verify(base: str, token: str, scan_ids: list[int], logs: list[ClientLog]) -> dict[str, int]:
