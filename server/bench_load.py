@@ -10,6 +10,7 @@ import random
 import threading
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -148,7 +149,7 @@ def _static_reader(
     return log
 
 
-_CLIENTS = {"annotator": _annotator, "static": _static_reader}
+_CLIENTS: dict[str, Callable[..., ClientLog]] = {"annotator": _annotator, "static": _static_reader}
 
 
 def _client_process(kind: str, index: int, kwargs: dict[str, Any], ready: Any, out: Any) -> None:
