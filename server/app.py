@@ -37,6 +37,7 @@ from .routes import (
     scans,
     users,
 )
+from .routes.caching import set_memory_budget
 from .settings import Settings, get_settings
 from .storage import Storage
 
@@ -126,6 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.db = db
     app.state.storage = Storage(settings.data_dir)
+    set_memory_budget(settings.file_cache_mb * 2**20)
     install_handlers(app)
     app.add_middleware(
         BodyLimit,

@@ -44,6 +44,12 @@ class Settings(BaseSettings):
     sqlite_busy_timeout_s: float = Field(30.0, gt=0)
     migrate_on_start: bool = Field(True, description="apply Alembic migrations when the app starts")
     sse_poll_s: float = Field(0.5, gt=0, description="how often job events re-read the job row")
+    file_cache_mb: int = Field(
+        256,
+        ge=0,
+        description="per server process: memory for copies of small stored files (layer PNGs, "
+        "masks) served without a disk read; 0 = always read from disk",
+    )
 
     @field_validator("cors_origins", mode="before")
     @classmethod

@@ -17,8 +17,6 @@ from fastapi.responses import FileResponse
 
 MEMORY_FILE_BYTES = 4 * 1024 * 1024
 """Files up to this size are served from memory; larger ones are streamed from disk."""
-MEMORY_TOTAL_BYTES = 256 * 1024 * 1024
-"""The in-memory copies of one process stay below this."""
 
 
 class _BytesLRU:
@@ -30,7 +28,18 @@ class _BytesLRU:
         self._items: OrderedDict[str, bytes] = OrderedDict()
         self._lock = threading.Lock()
 
+    def set_budget(self, budget: int) -> None:
+        with self._lock:
+            self._budget = budget
+            self._evict()
+
+    def _evict(self) -> None:
+        while self._used > self._budget and self._items:
+            self._used -= len(self._items.popitem(last=False)[1])
+
     def get(self, path: Path) -> bytes | None:
+        if self._budget <= 0:
+            return None
         key = str(path)
         with self._lock:
             data = self._items.get(key)
@@ -47,12 +56,16 @@ class _BytesLRU:
             if key not in self._items:
                 self._items[key] = data
                 self._used += len(data)
-                while self._used > self._budget and self._items:
-                    self._used -= len(self._items.popitem(last=False)[1])
+                self._evict()
         return data
 
 
-_memory = _BytesLRU(MEMORY_TOTAL_BYTES)
+_memory = _BytesLRU(256 * 2**20)
+
+
+def set_memory_budget(budget_bytes: int) -> None:
+    """The most bytes of file copies this process keeps (``Settings.file_cache_mb``; 0 = none)."""
+    _memory.set_budget(budget_bytes)
 
 
 def not_modified(if_none_match: str | None, etag: str) -> bool:
