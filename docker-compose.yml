@@ -68,10 +68,11 @@ services:
 
   # One shot before the viewer: the project's stored scans (links to the ingest's artefacts),
   # current masks and the active model's predictions as the viewer's folders. A snapshot:
-  # `docker compose run --rm viewer-folders` and restart the viewer to refresh it.
+  # `docker compose run --rm viewer-folders` and restart the viewer to refresh it. On a fresh
+  # install it waits (up to a week) for the project to be created, so the viewer starts then.
   viewer-folders:
     <<: *app
-    command: ["spherelabel", "viewer-folders", "--project", "${VIEWER_PROJECT:-demo}", "--out", "/data/viewer"]
+    command: ["spherelabel", "viewer-folders", "--project", "${VIEWER_PROJECT:-demo}", "--out", "/data/viewer", "--wait-s", "604800"]
     depends_on:
       server:
         condition: service_healthy

@@ -7,6 +7,7 @@ import argparse
 import getpass
 import secrets
 import sys
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -15,6 +16,7 @@ from typing import Any
 from spherelabel.errors import ConfigError, SphereLabelError
 
 ROLES = ("annotator", "curator", "admin")
+VIEWER_FOLDERS_POLL_S = 2.0
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
@@ -60,6 +62,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     vf.add_argument("--project", required=True, help="project name or id")
     vf.add_argument("--out", required=True, type=Path, help="folder to write")
+    vf.add_argument(
+        "--wait-s",
+        type=float,
+        default=0.0,
+        help="wait up to this long for the database and the project to exist (compose starts "
+        "the viewer before anyone made the project); 0 = fail at once",
+    )
     vf.set_defaults(func=_viewer_folders)
 
 
@@ -116,9 +125,20 @@ def _api_errors(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.N
 
 def _viewer_folders(args: argparse.Namespace) -> int:
     from server.settings import get_settings
-    from server.viewer_folders import write_viewer_folders
+    from server.viewer_folders import ProjectMissing, write_viewer_folders
 
-    names = write_viewer_folders(get_settings(), args.project, args.out)
+    deadline, told = time.monotonic() + args.wait_s, False
+    while True:
+        try:
+            names = write_viewer_folders(get_settings(), args.project, args.out)
+            break
+        except ProjectMissing as exc:
+            if time.monotonic() + VIEWER_FOLDERS_POLL_S > deadline:
+                raise
+            if not told:  # once, not every poll: compose may wait for hours
+                print(f"waiting up to {args.wait_s:g} s: {exc}", file=sys.stderr, flush=True)
+                told = True
+            time.sleep(VIEWER_FOLDERS_POLL_S)
     print(f"{len(names)} scan(s) under {args.out}: {', '.join(names) or 'none ready yet'}")
     return 0
 

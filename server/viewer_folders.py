@@ -51,14 +51,18 @@ def _write_if_changed(path: Path, data: bytes) -> None:
         tmp.replace(path)  # the viewer never reads a half-written file
 
 
+class ProjectMissing(ConfigError):
+    """The project (or the whole database) does not exist yet: worth waiting for."""
+
+
 def find_project(session: Session, project: str) -> Project:
-    """A project by name or id; ConfigError naming the existing ones otherwise."""
+    """A project by name or id; ProjectMissing naming the existing ones otherwise."""
     row = session.scalar(sa.select(Project).where(Project.name == project))
     if row is None and project.isdigit():
         row = session.get(Project, int(project))
     if row is None:
         names = ", ".join(session.scalars(sa.select(Project.name).order_by(Project.name)))
-        raise ConfigError(f"no project {project!r}", hint=f"projects: {names or 'none yet'}")
+        raise ProjectMissing(f"no project {project!r}", hint=f"projects: {names or 'none yet'}")
     return row
 
 
@@ -67,7 +71,7 @@ def write_viewer_folders(settings: Settings, project: str, out: Path) -> list[st
     from spherelabel.render import write_png
 
     if not settings.database_url and not (settings.data_dir / "spherelabel.db").is_file():
-        raise ConfigError("no SphereLabel database in the data dir", path=settings.data_dir)
+        raise ProjectMissing("no SphereLabel database in the data dir", path=settings.data_dir)
     db, storage = Database.from_settings(settings), Storage(settings.data_dir)
     names: list[str] = []
     try:

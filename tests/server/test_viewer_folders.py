@@ -55,3 +55,40 @@ def test_cli_without_a_database_exits_2(tmp_path: Path) -> None:
     )  # fmt: skip
     assert r.returncode == 2 and "no SphereLabel database" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_cli_waits_for_the_project_to_be_created(tmp_path: Path) -> None:
+    """Compose starts viewer-folders before anyone made the project: --wait-s polls for it."""
+    from server.db import Project
+    from server.db.migrate import upgrade
+    from server.db.session import Database
+    from spherelabel.schemas import load_schema
+
+    env = {**os.environ, "SPHERELABEL_DATA_DIR": str(tmp_path / "data")}
+    env.pop("SPHERELABEL_DATABASE_URL", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "spherelabel.cli.main", "viewer-folders", "--project", "later",
+         "--out", str(tmp_path / "v"), "--wait-s", "120"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert proc.stderr is not None
+    assert "waiting up to 120 s" in proc.stderr.readline()  # no database yet
+    settings = Settings(_env_file=None, data_dir=tmp_path / "data")  # type: ignore[call-arg]
+    db = Database.from_settings(settings)
+    upgrade(db.engine)
+    with db.session_factory() as session:
+        session.add(
+            Project(
+                name="later",
+                class_schema=load_schema().model_dump(mode="json"),
+                grid={"step_v_deg": 1.0, "step_h_deg": 1.0},
+                features={},
+                maps={},
+            )
+        )
+        session.commit()
+    db.dispose()
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert out.startswith("0 scan(s) under")
