@@ -270,7 +270,8 @@ def run_api_benchmark(
             f"(goal ≤ {GOALS['label_save_p95_ms']:g})."
         )
     how = [
-        f"`spherelabel bench api --seconds {seconds:g} --users {users}`: {users} simulated",
+        f"`spherelabel bench api --seconds {seconds:g} --users {users} --think-ms {think_ms:g}`:",
+        f"{users} simulated",
         f"annotators (an httpx client per process, {think_ms:g} ms think time ±50 %) against",
         f"uvicorn ({server_workers} worker processes) on loopback, {scans} shared scans of",
         "540 × 1440 pixels. Actions: 60 % layer PNG, 20 % mask save (GET + PUT of a",
