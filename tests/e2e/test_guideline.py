@@ -75,6 +75,10 @@ def test_curator_edits_annotator_reads(seeded: Seeded, browser: Any) -> None:
     # collapsed stays collapsed on the next visit (per project, in localStorage)
     page.click("#guideline-panel > summary")
     assert page.evaluate("document.getElementById('guideline-panel').open") is False
+    page.wait_for_function(  # the toggle event, which stores it, comes in a later task
+        "Object.keys(localStorage).some(k => k.startsWith('spherelabel.guideline.open.')"
+        " && localStorage.getItem(k) === '0')"
+    )
     page.reload()
     page.wait_for_selector("#guideline-panel #guideline-body", state="attached")
     assert page.evaluate("document.getElementById('guideline-panel').open") is False
