@@ -52,6 +52,27 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     cur = db_sub.add_parser("current", help="print the database's migration revision")
     cur.set_defaults(func=_db_current)
 
+    storage = sub.add_parser("storage", help="the data dir's blob store")
+    storage_sub = storage.add_subparsers(dest="storage_command", required=True)
+    gc = storage_sub.add_parser(
+        "gc",
+        help="delete blobs no row refers to any more (deleted scans, finished trainings' "
+        "validation probabilities)",
+    )
+    gc.add_argument(
+        "--min-age-h",
+        type=float,
+        default=24.0,
+        help="keep younger blobs: a running ingest or job may not have recorded them yet",
+    )
+    gc.add_argument("--dry-run", action="store_true", help="count what would go, delete nothing")
+    gc.add_argument(
+        "--allow-empty",
+        action="store_true",
+        help="go on when the database refers to no blob at all (else refused: wrong URL?)",
+    )
+    gc.set_defaults(func=_storage_gc)
+
     vf = sub.add_parser(
         "viewer-folders",
         help="write a project's scans, current masks and predictions as the 3D viewer's folders",
@@ -234,6 +255,38 @@ def _db_upgrade(args: argparse.Namespace) -> int:
         print(f"database at revision {current_revision(db.engine)}")
     finally:
         db.dispose()
+    return 0
+
+
+def _storage_gc(args: argparse.Namespace) -> int:
+    from server.db.session import Database
+    from server.services.blob_refs import collect_garbage
+    from server.settings import get_settings
+    from server.storage import Storage
+
+    if args.min_age_h < 0:
+        raise ConfigError("--min-age-h must be >= 0")
+    settings = get_settings()
+    if settings.database_missing:
+        raise ConfigError("no SphereLabel database in the data dir", path=settings.data_dir)
+    db = Database.from_settings(settings)
+    try:
+        with db.session_factory() as session:
+            done = collect_garbage(
+                session,
+                Storage(settings.data_dir),
+                min_age_s=args.min_age_h * 3600,
+                dry_run=args.dry_run,
+                allow_empty=args.allow_empty,
+            )
+    finally:
+        db.dispose()
+    verb = "would delete" if args.dry_run else "deleted"
+    print(
+        f"{done.blobs} blobs ({done.blob_bytes / 2**20:.1f} MiB): {verb} {done.deleted} "
+        f"unreferenced ({done.deleted_bytes / 2**20:.1f} MiB); kept {done.young} unreferenced "
+        f"younger than {args.min_age_h:g} h"
+    )
     return 0
 
 

@@ -65,6 +65,11 @@ class Settings(BaseSettings):
         return f"sqlite:///{(self.data_dir / 'spherelabel.db').resolve()}"
 
     @property
+    def database_missing(self) -> bool:
+        """The default SQLite file is not there (connecting would create an empty one)."""
+        return not self.database_url and not (self.data_dir / "spherelabel.db").is_file()
+
+    @property
     def huey_url(self) -> str:
         return self.queue_url or f"sqlite:///{(self.data_dir / 'queue.db').resolve()}"
 

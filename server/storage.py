@@ -5,15 +5,21 @@ overwritten: a new content is a new name, the same content is stored once. Every
 temporary file in the same file system, is fsynced and renamed into place (then the directory is
 fsynced), so a crash leaves the whole blob or nothing. Uploaded scans are stored byte-identical.
 ``cache/`` holds derived renderings (PNG layers) keyed by their ETag; it may be deleted at any time.
+
+Blobs no row refers to any more (a deleted scan's files) are removed only by ``remove_unreferenced``
+(``spherelabel storage gc``), under an exclusive lock that every blob write takes shared: a write
+that finds its blob already stored refreshes the file's mtime, so the collector sees it as young.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import io
 import os
 import re
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -31,6 +37,17 @@ _CHUNK = 1 << 20
 class BlobRef:
     sha256: str
     size: int
+
+
+@dataclass(frozen=True)
+class Collected:
+    """What ``remove_unreferenced`` found and did (``deleted`` also counts a dry run's picks)."""
+
+    blobs: int
+    blob_bytes: int
+    deleted: int
+    deleted_bytes: int
+    young: int
 
 
 def _fsync_dir(path: Path) -> None:
@@ -97,19 +114,55 @@ class Storage:
     def _adopt(self, temp: Path, sha256: str, size: int) -> BlobRef:
         """Rename a complete, fsynced temp file into place; if the blob exists, keep the old one."""
         target = self.path(sha256)
-        if target.exists():
-            temp.unlink()
-            return BlobRef(sha256, size)
-        target.parent.mkdir(exist_ok=True)
-        os.chmod(temp, 0o444)
-        try:
-            os.link(temp, target)  # fails instead of replacing if another writer won the race
-        except FileExistsError:
-            pass
-        finally:
-            temp.unlink()
+        with self._blob_lock(exclusive=False):
+            if target.exists():
+                temp.unlink()
+                os.utime(target)  # referenced again: young for a collector that runs now
+                return BlobRef(sha256, size)
+            target.parent.mkdir(exist_ok=True)
+            os.chmod(temp, 0o444)
+            try:
+                os.link(temp, target)  # fails instead of replacing if another writer won the race
+            except FileExistsError:
+                pass
+            finally:
+                temp.unlink()
         _fsync_dir(target.parent)
         return BlobRef(sha256, size)
+
+    @contextmanager
+    def _blob_lock(self, *, exclusive: bool) -> Iterator[None]:
+        """Writers share it; the collector holds it alone (a Unix file lock: every process)."""
+        with open(self.root / "blobs.lock", "ab") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+            yield
+
+    # -- collection --------------------------------------------------------------------------
+    def remove_unreferenced(
+        self, referenced: set[str], *, min_age_s: float, dry_run: bool = False
+    ) -> Collected:
+        """Delete every blob not in ``referenced`` whose file is older than ``min_age_s``.
+
+        ``referenced`` must be read from the database before this is called: a blob stored since
+        then is young (written or re-referenced after the read), which ``min_age_s`` must cover."""
+        blobs = blob_bytes = deleted = deleted_bytes = young = 0
+        cutoff = time.time() - min_age_s
+        with self._blob_lock(exclusive=True):
+            for path in sorted(self.blob_dir.glob("??/*")):
+                sha = path.parent.name + path.name
+                if not _HEX64.match(sha) or not path.is_file():
+                    continue
+                size = path.stat().st_size
+                blobs, blob_bytes = blobs + 1, blob_bytes + size
+                if sha in referenced:
+                    continue
+                if path.stat().st_mtime > cutoff:
+                    young += 1
+                    continue
+                deleted, deleted_bytes = deleted + 1, deleted_bytes + size
+                if not dry_run:
+                    path.unlink()
+        return Collected(blobs, blob_bytes, deleted, deleted_bytes, young)
 
     # -- writes ------------------------------------------------------------------------------
     def writer(self, *, limit: int | None = None) -> BlobWriter:

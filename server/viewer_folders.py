@@ -70,7 +70,7 @@ def write_viewer_folders(settings: Settings, project: str, out: Path) -> list[st
     """Write the viewer's folders of ``project`` (name or id) under ``out``; returns scan names."""
     from spherelabel.render import write_png
 
-    if not settings.database_url and not (settings.data_dir / "spherelabel.db").is_file():
+    if settings.database_missing:
         raise ProjectMissing("no SphereLabel database in the data dir", path=settings.data_dir)
     db, storage = Database.from_settings(settings), Storage(settings.data_dir)
     names: list[str] = []

@@ -31,7 +31,8 @@ def test_an_existing_blob_is_never_replaced(tmp_path: Path) -> None:
     before = storage.path(ref.sha256).stat()
     storage.put_bytes(b"abc")
     after = storage.path(ref.sha256).stat()
-    assert (before.st_ino, before.st_mtime_ns) == (after.st_ino, after.st_mtime_ns)
+    assert before.st_ino == after.st_ino  # the same file, not a new one renamed over it
+    assert storage.read_bytes(ref.sha256) == b"abc"  # (its mtime is refreshed: see gc)
 
 
 def test_a_failed_streamed_write_leaves_nothing(tmp_path: Path) -> None:
