@@ -10,10 +10,8 @@ Adaptive radius: the (k+1)-th smallest distance (the k-th neighbour, itself excl
 r_i = clamp(scale · d_(k), r_min, r_max); the ``max_neighbors`` nearest within r_i are kept.
 No ``fastmath``: the smallest eigenvalue of a plane is ~1e-6 of the largest.
 
-Development note: numba's on-disk cache (``cache=True``) keys a kernel on its own file only, and
-the kernel embeds the code it calls from spherelabel.search, .neighbours and .eigen: after editing
-those, delete ``spherelabel/__pycache__/*.nbi`` and ``*.nbc`` (installs rewrite every file, so
-they recompile by themselves).
+numba's on-disk cache keys this kernel on this file only, though it embeds spherelabel.search,
+.neighbours and .eigen: spherelabel.kernel_cache drops the cache when any kernel source changes.
 """
 
 from __future__ import annotations
@@ -22,8 +20,11 @@ import numba as nb
 import numpy as np
 
 from .eigen import sym3_eigen
+from .kernel_cache import ensure_fresh
 from .neighbours import GROUP_SIZE
 from .search import GUESS_SLACK, neighbourhood, new_workspace, open_group
+
+ensure_fresh()  # before a kernel is loaded from numba's cache (kernel_cache)
 
 
 @nb.njit(cache=True)

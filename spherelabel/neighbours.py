@@ -20,6 +20,10 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from .kernel_cache import ensure_fresh
+
+ensure_fresh()  # before a kernel is loaded from numba's cache (kernel_cache)
+
 LEAF_SIZE = 8
 GROUP_LEAVES = 8
 GROUP_SIZE = LEAF_SIZE * GROUP_LEAVES

@@ -12,6 +12,10 @@ import math
 import numba as nb
 import numpy as np
 
+from .kernel_cache import ensure_fresh
+
+ensure_fresh()  # before a kernel is loaded from numba's cache (kernel_cache)
+
 
 @nb.njit(cache=True)
 def stretch_into(x: np.ndarray, lo: float, hi: float, floor: float, out: np.ndarray) -> int:

@@ -31,6 +31,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import ConfigError
+from .kernel_cache import ensure_fresh
+
+ensure_fresh()  # before a kernel is loaded from numba's cache (kernel_cache)
 
 
 class GridParams(BaseModel):

@@ -28,6 +28,7 @@ import math
 import numba as nb
 import numpy as np
 
+from .kernel_cache import ensure_fresh
 from .neighbours import (
     GROUP_LEAVES,
     GROUP_SIZE,
@@ -37,6 +38,8 @@ from .neighbours import (
     group_bound,
     tighten_candidates,
 )
+
+ensure_fresh()  # before a kernel is loaded from numba's cache (kernel_cache)
 
 B = LEAF_SIZE  # points per gathered block (the leaf size; the last block is padded with +inf)
 GUESS_SLACK = 1.3  # first try: 1.3 × the previous point's squared reach (~14 % farther)

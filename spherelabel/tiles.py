@@ -21,6 +21,10 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from .kernel_cache import ensure_fresh
+
+ensure_fresh()  # before a kernel is loaded from numba's cache (kernel_cache)
+
 
 @dataclass
 class Tile:
