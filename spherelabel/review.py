@@ -47,6 +47,10 @@ from scipy.sparse.csgraph import connected_components
 from .uncertainty import EnsembleStats
 
 Score = Literal["mean_sqrt_area", "sum", "mean"]
+ReviewMap = Literal["mutual_info", "entropy"]
+"""The map regions are cut from: the ensemble's mutual information (epistemic: the members
+disagree; the paper's choice) or its predictive entropy (epistemic plus aleatoric: also where
+they agree on being unsure). Fields named ``*_mi`` hold the chosen map's values."""
 
 _SCALAR_FIELDS = (
     "scan",
@@ -71,6 +75,7 @@ class ReviewParams(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
+    map: ReviewMap = Field(default="mutual_info", description="ReviewMap: the uncertainty map used")
     threshold: float | None = Field(
         default=None,
         ge=0.0,
@@ -317,9 +322,11 @@ def review_stats(
     params: ReviewParams | None = None,
     scan: str | None = None,
 ) -> list[ReviewRegion]:
-    """``review_regions`` on an ensemble's mutual information, pseudo-labels and void mask."""
+    """``review_regions`` on an ensemble's ``params.map`` (mutual information by default),
+    pseudo-labels and void mask."""
+    params = params or ReviewParams()
     return review_regions(
-        stats.mutual_info,
+        stats.entropy if params.map == "entropy" else stats.mutual_info,
         pseudo_label=stats.pseudo_label,
         confidence=stats.confidence,
         void=stats.void,

@@ -18,14 +18,14 @@ import sqlalchemy as sa
 from pydantic import BaseModel, ValidationError
 from sqlalchemy.orm import Session
 
-from server.db import Job, ModelVersion, Scan
+from server.db import Job, ModelVersion, Project, Scan
 from server.db.session import begin_write
 from server.errors import NotFound
 from server.schemas.jobs import EvaluatePayload, PredictPayload
 from server.services import labels as labels_service
 from server.services import predictions as predictions_service
 from spherelabel.progress import scaled
-from spherelabel.review import review_stats
+from spherelabel.review import ReviewParams, review_stats
 from spherelabel.scan import UNLABELLED
 
 from .context import WorkerContext
@@ -70,10 +70,22 @@ def predict_body(run: JobRun, job: Job) -> Outcome:
         if payload.scan_ids and not scans:
             raise JobFailed(f"scan(s) {missing[:20]} no longer exist or are not ready")
         version = _version(session, payload.project_id, payload.model_version_id)
+        project = session.get(Project, payload.project_id)
+        if project is None:
+            raise JobFailed("the project was deleted")
+        try:  # validated: the column is only a string
+            review = ReviewParams.model_validate(
+                {**ctx.config.review.model_dump(), "map": project.review_map}
+            )
+        except ValidationError:
+            raise JobFailed(f"the project's review map {project.review_map!r} is unknown") from None
     if missing:
         run.log(f"skipped scans (deleted or not ready): {missing}")
     members = load_members(storage, version, ctx.device)
-    run.log(f"predicting {len(scans)} scan(s) with model version {version.version}")
+    run.log(
+        f"predicting {len(scans)} scan(s) with model version {version.version}; review regions "
+        f"from {review.map}"
+    )
     summary: dict[str, Any] = {}
     items = 0
     for i, scan in enumerate(scans):
@@ -98,7 +110,7 @@ def predict_body(run: JobRun, job: Job) -> Outcome:
             "expected_entropy": stats.expected_entropy,
             "mutual_info": stats.mutual_info,
         }
-        regions = review_stats(stats, verified=labelled, params=ctx.config.review, scan=scan.name)
+        regions = review_stats(stats, verified=labelled, params=review, scan=scan.name)
         with ctx.db.session_factory() as session:
             try:
                 pred = predictions_service.record_prediction(
@@ -139,6 +151,7 @@ def predict_body(run: JobRun, job: Job) -> Outcome:
             "scans": summary,
             "skipped": sorted(set(missing)),
             "review_items": items,
+            "review_map": review.map,
         },
     )
 

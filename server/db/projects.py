@@ -31,6 +31,10 @@ class Project(Base):
     maps: Mapped[dict[str, Any]]  # MapParams / stack names
     guideline: Mapped[str | None] = mapped_column(sa.Text)  # annotation guideline (Markdown)
     guideline_updated_at: Mapped[datetime | None]
+    # spherelabel.review.ReviewMap: the uncertainty map the review queue is cut from
+    review_map: Mapped[str] = mapped_column(
+        sa.String(16), default="mutual_info", server_default="mutual_info"
+    )
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     created_by_id: Mapped[int | None] = mapped_column(
         sa.ForeignKey("users.id", ondelete="SET NULL")

@@ -51,7 +51,10 @@ def get_project(project_id: PathId, user: AnnotatorUser, session: SessionDep) ->
 def update_project(
     project_id: PathId, body: ProjectUpdate, user: CuratorUser, session: SessionDep
 ) -> ProjectRead:
-    project = service.update_project(session, project_id=project_id, description=body.description)
+    """Change the description or the review map (curators)."""
+    project = service.update_project(
+        session, project_id=project_id, description=body.description, review_map=body.review_map
+    )
     return service.to_read(project, service.scan_counts(session, [project_id]).get(project_id, 0))
 
 

@@ -15,7 +15,13 @@ from pydantic import (
 
 from spherelabel.maps import MapParams
 from spherelabel.projection import GridParams
+from spherelabel.review import ReviewMap
 
+REVIEW_MAP_HELP = (
+    "the ensemble map the review queue is cut from: mutual_info (members disagree; the paper) or "
+    "entropy (predictive entropy, also where they agree on being unsure); used from the next "
+    "prediction on"
+)
 MAX_GRID_PIXELS = 32_000_000  # 0.05° over the full sphere is 26 M; beyond, masks stop being usable
 DEFAULT_STACKS = ["IRZ_raw", "IRZ", "N3", "CAP", "PCA", "IRZ_N3_CAP"]
 ProjectName = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9 _.-]{0,127}$")]
@@ -33,6 +39,7 @@ class ProjectCreate(BaseModel):
                     "grid": {"step_v_deg": 0.25, "step_h_deg": 0.25},
                     "features": {"radius": 0.06},
                     "stacks": ["IRZ", "N3", "CAP"],
+                    "review_map": "mutual_info",
                 }
             ]
         },
@@ -53,6 +60,7 @@ class ProjectCreate(BaseModel):
     stacks: Annotated[list[str], Field(min_length=1, max_length=16)] = Field(
         default_factory=lambda: list(DEFAULT_STACKS)
     )
+    review_map: ReviewMap = Field("mutual_info", description=REVIEW_MAP_HELP)
 
     @field_validator("grid", mode="wrap")
     @classmethod
@@ -71,9 +79,11 @@ class ProjectCreate(BaseModel):
 
 class ProjectUpdate(BaseModel):
     model_config = ConfigDict(
-        extra="forbid", json_schema_extra={"examples": [{"description": "x"}]}
+        extra="forbid",
+        json_schema_extra={"examples": [{"description": "x"}, {"review_map": "entropy"}]},
     )
     description: Annotated[str, Field(max_length=4000)] | None = None
+    review_map: ReviewMap | None = Field(None, description=REVIEW_MAP_HELP)
 
 
 MAX_GUIDELINE_CHARS = 100_000
@@ -114,5 +124,6 @@ class ProjectRead(BaseModel):
     features: dict[str, Any]
     maps: dict[str, Any]
     stacks: list[str]
+    review_map: ReviewMap
     scan_count: int
     created_at: datetime

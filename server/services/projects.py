@@ -58,6 +58,7 @@ def create_project(session: Session, *, body: ProjectCreate, user: User) -> Proj
         grid=body.grid.model_dump(mode="json"),
         features=features.model_dump(mode="json"),
         maps={"params": body.maps.model_dump(mode="json"), "stacks": stacks},
+        review_map=body.review_map,
         created_by_id=user.id,
     )
     session.add(project)
@@ -80,11 +81,19 @@ def list_projects(session: Session) -> list[Project]:
     return list(session.scalars(sa.select(Project).order_by(Project.id)))
 
 
-def update_project(session: Session, *, project_id: int, description: str | None) -> Project:
+def update_project(
+    session: Session,
+    *,
+    project_id: int,
+    description: str | None = None,
+    review_map: str | None = None,
+) -> Project:
     begin_write(session)
     project = get_project(session, project_id=project_id)
     if description is not None:
         project.description = description
+    if review_map is not None:
+        project.review_map = review_map
     session.commit()
     return project
 
@@ -132,6 +141,7 @@ def to_read(project: Project, scan_count: int) -> ProjectRead:
         features=project.features,
         maps=project.maps["params"],
         stacks=project.maps["stacks"],
+        review_map=project.review_map,  # a ReviewMap: checked on write, validated here
         scan_count=scan_count,
         created_at=project.created_at,
     )

@@ -133,3 +133,35 @@ def test_help_lists_the_shortcuts_of_every_tool(seeded: Seeded, browser: Any) ->
     assert page.get_attribute("button[data-tool=fill]", "aria-pressed") == "true"
     assert np.isfinite(page.evaluate("window.__firstRenderMs"))
     ctx.close()
+
+
+def test_review_view_names_the_projects_review_map(seeded: Seeded, browser: Any) -> None:
+    path = f"/projects/{seeded.project['id']}"
+    ctype = {"Content-Type": "application/json"}
+
+    def set_map(name: str) -> None:
+        status, _, data = seeded.api(
+            "cora", "PATCH", path, json.dumps({"review_map": name}).encode(), ctype
+        )
+        assert status == 200 and json.loads(data)["review_map"] == name, data
+
+    set_map("entropy")
+    try:
+        ctx = browser.new_context(viewport=VIEW)
+        page = login(ctx, seeded.server, "ana")
+        page.goto(f"{seeded.server.url}/#/review/{seeded.project['id']}")
+        page.wait_for_selector("#view[data-view=review] li.item figcaption")
+        assert "predictive entropy" in page.inner_text("#review-map")
+        captions = page.eval_on_selector_all(
+            "li.item:first-child figcaption", "els => els.map(e => e.innerText)"
+        )
+        assert captions == ["base", "pseudo-label", "entropy"]
+        ctx.close()
+    finally:
+        set_map("mutual_info")  # the shared seeded project's default again
+    ctx = browser.new_context(viewport=VIEW)
+    page = login(ctx, seeded.server, "ana")
+    page.goto(f"{seeded.server.url}/#/review/{seeded.project['id']}")
+    page.wait_for_selector("#view[data-view=review] li.item figcaption")
+    assert "mutual information" in page.inner_text("#review-map")
+    ctx.close()

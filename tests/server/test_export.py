@@ -57,7 +57,21 @@ def test_project_crud_and_validation(client: TestClient, curator: Account, admin
     r = client.patch(
         f"/api/v1/projects/{p['id']}", json={"description": "second"}, headers=curator.headers
     )
-    assert r.json()["description"] == "second"
+    assert r.json()["description"] == "second" and r.json()["review_map"] == "mutual_info"
+    r = client.patch(
+        f"/api/v1/projects/{p['id']}", json={"review_map": "entropy"}, headers=curator.headers
+    )
+    assert r.json()["review_map"] == "entropy" and r.json()["description"] == "second"
+    assert (
+        client.get(f"/api/v1/projects/{p['id']}", headers=curator.headers).json()["review_map"]
+        == "entropy"
+    )
+    r = client.patch(
+        f"/api/v1/projects/{p['id']}", json={"review_map": "variance"}, headers=curator.headers
+    )
+    assert r.status_code == 422 and "entropy" in r.text
+    made = new_project(client, curator, review_map="entropy")
+    assert made["review_map"] == "entropy"
     for body, word in [
         ({"name": "x1", "schema_name": "nope"}, "schema"),
         ({"name": "x2", "stacks": ["XYZ"]}, "XYZ"),

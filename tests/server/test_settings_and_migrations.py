@@ -21,6 +21,8 @@ from server.settings import Settings
 
 from .conftest import BACKENDS, fresh_database
 
+HEAD = "0003"
+
 
 def test_settings_come_from_prefixed_environment(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
@@ -74,7 +76,7 @@ def test_migrations_match_the_models(kind: str, tmp_path: Path) -> None:
         try:
             upgrade(engine)
             upgrade(engine)  # idempotent
-            assert current_revision(engine) == "0002"
+            assert current_revision(engine) == HEAD
             with engine.connect() as conn:
                 diff = compare_metadata(
                     MigrationContext.configure(conn, opts={"compare_type": True}), Base.metadata
@@ -110,7 +112,7 @@ def test_migration_0002_keeps_rows_and_job_history(kind: str, tmp_path: Path) ->
                     " project_id, scan_id, cancel_requested, attempts, created_at) VALUES (7, "
                     "'ingest', 'succeeded', '{}', 1, '', '', '{}', 1, 1, false, 1, :t)"
                 ), {"t": utcnow()})  # fmt: skip
-            upgrade(engine)
+            upgrade(engine, "0002")
             with engine.begin() as conn:
                 conn.execute(sa.text("DELETE FROM scans WHERE id = 1"))
                 row = conn.execute(sa.text("SELECT scan_id, parent_id FROM jobs WHERE id = 7"))
@@ -119,7 +121,31 @@ def test_migration_0002_keeps_rows_and_job_history(kind: str, tmp_path: Path) ->
             command.downgrade(alembic_config(engine), "0001")
             assert current_revision(engine) == "0001"
             upgrade(engine)
-            assert current_revision(engine) == "0002"
+            assert current_revision(engine) == HEAD
+        finally:
+            engine.dispose()
+
+
+@pytest.mark.parametrize("kind", BACKENDS)
+def test_migration_0003_gives_existing_projects_the_papers_review_map(
+    kind: str, tmp_path: Path
+) -> None:
+    with fresh_database(kind, tmp_path) as url:
+        engine = create_db_engine(url)
+        try:
+            upgrade(engine, "0002")
+            with engine.begin() as conn:
+                conn.execute(sa.text(
+                    "INSERT INTO projects (id, name, description, class_schema, grid, features, "
+                    "maps, created_at) VALUES (1, 'p', '', '{}', '{}', '{}', '{}', :t)"
+                ), {"t": utcnow()})  # fmt: skip
+            upgrade(engine, "0003")
+            with engine.begin() as conn:
+                got = conn.execute(sa.text("SELECT name, review_map FROM projects")).one()
+                assert tuple(got) == ("p", "mutual_info")
+            command.downgrade(alembic_config(engine), "0002")
+            with engine.connect() as conn:
+                assert conn.execute(sa.text("SELECT name FROM projects")).scalar() == "p"
         finally:
             engine.dispose()
 
@@ -141,7 +167,7 @@ def run_cli(*args: str, data: Path) -> subprocess.CompletedProcess[str]:
 def test_cli_db_and_users(tmp_path: Path) -> None:
     data = tmp_path / "data"
     up = run_cli("db", "upgrade", data=data)
-    assert up.returncode == 0 and "0002" in up.stdout
+    assert up.returncode == 0 and HEAD in up.stdout
     made = run_cli("users", "add", "ana", "--role", "curator", data=data)
     assert made.returncode == 0 and "password:" in made.stdout  # generated and shown once
     again = run_cli(

@@ -199,3 +199,21 @@ def test_region_touching_the_grid_top_is_kept_whole() -> None:
     regions = _run(mi, params=ReviewParams(threshold=0.1, min_area=10))
     assert sorted(r.area for r in regions) == [40, 120]
     assert np.array_equal(regions[0].full_mask(H) | regions[1].full_mask(H), mi > 0)
+
+
+def test_review_stats_can_cut_regions_from_the_predictive_entropy() -> None:
+    p = np.full((3, 4, H, W), 0.25, np.float32)  # everywhere: members agree on being unsure
+    p[:, :, :, 60:] = 0.02
+    p[:, 1, :, 60:] = 0.94  # right half: agreed and confident
+    for m in range(3):  # a block of disagreement, each member confident of another class
+        p[m, :, 10:20, 70:90] = 0.02
+        p[m, m + 1, 10:20, 70:90] = 0.94
+    stats = ensemble_stats(p, np.zeros((H, W), bool))
+    by_mi = review_stats(stats, params=ReviewParams(threshold=0.05))
+    by_entropy = review_stats(stats, params=ReviewParams(map="entropy", threshold=1.0))
+    assert [(r.row_start, r.col_start, r.area) for r in by_mi] == [(10, 70, 200)]
+    # entropy also raises the unsure left half, where MI is zero (agreed uncertainty)
+    assert {(r.row_start, r.col_start) for r in by_entropy} >= {(0, 0), (10, 70)}
+    assert max(r.area for r in by_entropy) >= H * 60
+    with pytest.raises(ValidationError):
+        ReviewParams(map="variance")  # type: ignore[arg-type]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import sqlalchemy as sa
 
-from server.db import JobStatus, JobType, Resolution, ReviewItem, ReviewStatus, User
+from server.db import JobStatus, JobType, Project, Resolution, ReviewItem, ReviewStatus, User
 from server.schemas.jobs import PredictPayload
 from server.services import review as review_service
 from spherelabel.review import ReviewParams, ReviewRegion, review_regions
@@ -113,3 +113,25 @@ def test_predicting_again_does_not_re_raise_resolved_regions(env: Env) -> None:
     assert {i.id for i in left} == {i.id for i in raised}
     assert all(i.status is ReviewStatus.resolved for i in left)
     assert job.result["scans"][str(scan.id)]["suppressed"] == len(raised)
+
+
+def test_the_projects_review_map_chooses_the_uncertainty_the_queue_is_cut_from(env: Env) -> None:
+    train(env, epochs=1, refresh=False)
+    env.drain()
+    scan = env.scans()[1]
+    payload = PredictPayload(project_id=env.project_id, scan_ids=[scan.id])
+    found = {}
+    for review_map in ("mutual_info", "entropy"):
+        with env.ctx.db.session_factory() as session:
+            project = session.get(Project, env.project_id)
+            assert project is not None
+            project.review_map = review_map
+            session.commit()
+        job_id = env.submit(JobType.predict, payload)
+        env.drain()
+        job = env.job(job_id)
+        assert job.status is JobStatus.succeeded, job.error
+        assert job.result["review_map"] == review_map and review_map in job.log
+        found[review_map] = {(i.row0, i.col0, i.row1, i.col1) for i in items(env, scan.id)}
+    assert found["mutual_info"] and found["entropy"]
+    assert found["mutual_info"] != found["entropy"]  # another map, other regions

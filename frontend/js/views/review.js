@@ -1,7 +1,8 @@
 // @ts-check
 /**
- * The review queue: regions where the ensemble disagrees most, across the project's scans,
- * highest score first, each with crops (base map, pseudo-label, mutual information); filters by
+ * The review queue: regions where the ensemble is most uncertain, across the project's scans,
+ * highest score first, each with crops (base map, pseudo-label, and the project's review map:
+ * mutual information or predictive entropy); filters by
  * scan, class (the region's majority pseudo-label) and status; accept / correct (opens the annotate
  * view on the region) / skip / assign; driven by the keyboard (J/K to move, A/C/S/G to act).
  */
@@ -17,9 +18,15 @@ import { currentProject, projectPicker, rememberProject } from "./projects.js";
 const CROP_W = 168;
 
 /**
- * Scan data for crops, loaded once per scan.
- * @typedef {{layers: ScanLayers, base: ImageBitmap|null, miMax: number}} CropSource
+ * Scan data for crops, loaded once per scan; ``unc`` is the review map's array.
+ * @typedef {{layers: ScanLayers, base: ImageBitmap|null, unc: Float32Array|null, uncMax: number}} CropSource
  */
+
+/** What each review map is called in the view (the project's ``review_map``). */
+const REVIEW_MAPS = {
+  mutual_info: { field: /** @type {const} */ ("mi"), short: "MI", long: "mutual information" },
+  entropy: { field: /** @type {const} */ ("entropy"), short: "entropy", long: "predictive entropy" },
+};
 
 /**
  * Draw a region of a grid-sized array into a crop canvas (columns wrap).
@@ -80,6 +87,7 @@ export async function mount(root, { id }) {
   if (me.role === "admin") { try { people = await api.users(); } catch { people = []; } }
   const scanById = new Map(scans.map((s) => [s.id, s]));
   const classes = project.classes;
+  const reviewMap = REVIEW_MAPS[project.review_map] ?? REVIEW_MAPS.mutual_info;
   const palette = packPalette(classes);
   const className = (/** @type {number|null} */ v) => v === null ? "—" : (classes.find((c) => c.id === v)?.name ?? `class ${v}`);
   /** @type {Map<number, Promise<CropSource>>} */
@@ -101,6 +109,7 @@ export async function mount(root, { id }) {
       projectPicker(projects, project.id, (pid) => { location.hash = `#/review/${pid}`; }), count),
     h("div", { class: "filters" }, scanFilter, classFilter, statusFilter, h("label", {}, mineFilter, " assigned to me"),
       h("button", { class: "ghost", title: tip("Refresh", ["r"]), onclick: () => refresh() }, "Refresh")),
+    h("p", { class: "muted small", id: "review-map" }, `Regions ranked by ${reviewMap.long} (the project's review map).`),
     h("p", { class: "muted small" }, "J / K or ↓ / ↑ move · A accept the pseudo-label · C correct in the annotate view · S skip · G assign · ? all keys"),
     list));
 
@@ -118,9 +127,10 @@ export async function mount(root, { id }) {
         const layers = await ScanLayers.open(scanId, s.height, s.width);
         const [base] = await Promise.all([
           layers.bases.length ? layers.base(layers.bases[0].name) : Promise.resolve(null),
-          layers.loadArrays(["pseudo", "mi"]),
+          layers.loadArrays(["pseudo", reviewMap.field]),
         ]);
-        return { layers, base, miMax: layers.mi ? robustMax(layers.mi) : 1 };
+        const unc = layers[reviewMap.field];
+        return { layers, base, unc, uncMax: unc ? robustMax(unc) : 1 };
       })();
       sources.set(scanId, p);
     }
@@ -134,9 +144,9 @@ export async function mount(root, { id }) {
     const ch = Math.max(8, Math.round(CROP_W * rh / rw));
     /** @param {string} label */
     const canvas = (label) => h("canvas", { width: CROP_W, height: ch, title: label, "aria-label": label });
-    const base = canvas("base map"), pseudo = canvas("pseudo-label"), mi = canvas("mutual information");
+    const base = canvas("base map"), pseudo = canvas("pseudo-label"), unc = canvas(reviewMap.long);
     holder.replaceChildren(h("figure", {}, base, h("figcaption", {}, "base")), h("figure", {}, pseudo, h("figcaption", {}, "pseudo-label")),
-      h("figure", {}, mi, h("figcaption", {}, "MI")));
+      h("figure", {}, unc, h("figcaption", {}, reviewMap.short)));
     try {
       const src = await source(item.scan_id);
       const W = src.layers.width;
@@ -146,11 +156,11 @@ export async function mount(root, { id }) {
         cropFromArray(pseudo, r, W, (i) => palette[p[i]] | 0xff000000);
         itemClass.set(item.id, majorityClass(p, r, W));
       }
-      const m = src.layers.mi;
+      const m = src.unc;
       if (m) {
         const lut = colormapLut(localStorage.getItem("spherelabel.colourblind") === "1" ? "cividis" : "inferno", false);
-        const k = 255 / src.miMax;
-        cropFromArray(mi, r, W, (i) => lut[Math.max(0, Math.min(255, Math.round(m[i] * k)))]);
+        const k = 255 / src.uncMax;
+        cropFromArray(unc, r, W, (i) => lut[Math.max(0, Math.min(255, Math.round(m[i] * k)))]);
       }
     } catch (e) {
       holder.append(h("p", { class: "error small" }, errorText(e)));
