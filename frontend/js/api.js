@@ -102,6 +102,8 @@ export const me = () => json("/auth/me");
 export const projects = () => json("/projects");
 /** @param {number} id @returns {Promise<Project>} */
 export const project = (id) => json(`/projects/${id}`);
+/** @param {number} id @param {{description?: string, review_map?: Project["review_map"]}} body @returns {Promise<Project>} */
+export const updateProject = (id, body) => json(`/projects/${id}`, { method: "PATCH", json: body });
 /** @param {number} projectId @returns {Promise<Scan[]>} */
 export const scans = (projectId) => json(`/projects/${projectId}/scans`);
 /** @param {number} id @returns {Promise<Scan>} */

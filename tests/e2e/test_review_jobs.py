@@ -165,3 +165,29 @@ def test_review_view_names_the_projects_review_map(seeded: Seeded, browser: Any)
     page.wait_for_selector("#view[data-view=review] li.item figcaption")
     assert "mutual information" in page.inner_text("#review-map")
     ctx.close()
+
+
+def test_a_curator_chooses_the_review_map_in_the_review_view(seeded: Seeded, browser: Any) -> None:
+    path = f"/projects/{seeded.project['id']}"
+    ctx = browser.new_context(viewport=VIEW)
+    page = login(ctx, seeded.server, "cora")
+    page.goto(f"{seeded.server.url}/#/review/{seeded.project['id']}")
+    page.wait_for_selector("#review-map-select")
+    assert page.input_value("#review-map-select") == "mutual_info"
+    try:
+        page.select_option("#review-map-select", "entropy")
+        page.wait_for_function(
+            "document.getElementById('toast').textContent.includes('predictive entropy')"
+        )
+        status, _, data = seeded.api("cora", "GET", path)
+        assert status == 200 and json.loads(data)["review_map"] == "entropy"
+    finally:
+        body = json.dumps({"review_map": "mutual_info"}).encode()
+        seeded.api("cora", "PATCH", path, body, {"Content-Type": "application/json"})
+    ctx.close()
+    ctx = browser.new_context(viewport=VIEW)  # annotators read it, they cannot change it
+    page = login(ctx, seeded.server, "ana")
+    page.goto(f"{seeded.server.url}/#/review/{seeded.project['id']}")
+    page.wait_for_selector("#review-map")
+    assert page.locator("#review-map-select").count() == 0
+    ctx.close()

@@ -18,6 +18,34 @@ import { currentProject, projectPicker, rememberProject } from "./projects.js";
 const CROP_W = 168;
 
 /**
+ * "Regions ranked by …": for curators a choice of the project's review map (PATCH the project;
+ * it applies from the next prediction), for annotators the plain sentence.
+ * @param {api.Project} project @param {{long: string}} current @param {boolean} curator
+ */
+function reviewMapLine(project, current, curator) {
+  const line = h("p", { class: "muted small", id: "review-map" });
+  if (!curator) {
+    line.append(`Regions ranked by ${current.long} (the project's review map).`);
+    return line;
+  }
+  const select = h("select", { id: "review-map-select", "aria-label": "Review map" },
+    ...Object.entries(REVIEW_MAPS).map(([value, m]) => h("option", { value, selected: value === project.review_map }, m.long)));
+  select.addEventListener("change", async () => {
+    const value = /** @type {api.Project["review_map"]} */ (/** @type {HTMLSelectElement} */ (select).value);
+    try {
+      const saved = await api.updateProject(project.id, { review_map: value });
+      project.review_map = saved.review_map;
+      toast(`Review map: ${REVIEW_MAPS[saved.review_map].long}, from the next prediction (retrain or predict)`);
+    } catch (e) {
+      /** @type {HTMLSelectElement} */ (select).value = project.review_map;
+      toast(errorText(e), "error");
+    }
+  });
+  line.append("Regions ranked by ", select, " (the project's review map; a change applies from the next prediction).");
+  return line;
+}
+
+/**
  * Scan data for crops, loaded once per scan; ``unc`` is the review map's array.
  * @typedef {{layers: ScanLayers, base: ImageBitmap|null, unc: Float32Array|null, uncMax: number}} CropSource
  */
@@ -109,7 +137,7 @@ export async function mount(root, { id }) {
       projectPicker(projects, project.id, (pid) => { location.hash = `#/review/${pid}`; }), count),
     h("div", { class: "filters" }, scanFilter, classFilter, statusFilter, h("label", {}, mineFilter, " assigned to me"),
       h("button", { class: "ghost", title: tip("Refresh", ["r"]), onclick: () => refresh() }, "Refresh")),
-    h("p", { class: "muted small", id: "review-map" }, `Regions ranked by ${reviewMap.long} (the project's review map).`),
+    reviewMapLine(project, reviewMap, curator),
     h("p", { class: "muted small" }, "J / K or ↓ / ↑ move · A accept the pseudo-label · C correct in the annotate view · S skip · G assign · ? all keys"),
     list));
 
