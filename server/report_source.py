@@ -101,13 +101,10 @@ class ProjectSource:
 
     @staticmethod
     def _check_database(settings: Settings) -> None:
-        if not settings.is_sqlite or settings.database_url:
-            return
-        path = settings.data_dir / "spherelabel.db"
-        if not path.is_file():
+        if settings.database_missing:
             raise ConfigError(
                 "no SphereLabel database in the data dir",
-                path=path,
+                path=settings.data_dir / "spherelabel.db",
                 hint="--data-dir DIR (or SPHERELABEL_DATA_DIR) names the server's data dir",
             )
 

@@ -28,7 +28,8 @@ from typing import BinaryIO
 
 import numpy as np
 
-_HEX64 = re.compile(r"^[0-9a-f]{64}$")
+BLOB_NAME = re.compile(r"^[0-9a-f]{64}$")
+"""A blob's name: its SHA-256 as lowercase hex."""
 _CACHE_KEY = re.compile(r"^[0-9A-Za-z_.-]{1,128}$")
 _CHUNK = 1 << 20
 
@@ -104,7 +105,7 @@ class Storage:
     # -- paths -------------------------------------------------------------------------------
     def path(self, sha256: str) -> Path:
         """Where blob ``sha256`` lives; the name is checked, so no caller can leave the data dir."""
-        if not _HEX64.match(sha256):
+        if not BLOB_NAME.match(sha256):
             raise ValueError(f"not a sha256 hex digest: {sha256!r}")
         return self.blob_dir / sha256[:2] / sha256[2:]
 
@@ -150,13 +151,14 @@ class Storage:
         with self._blob_lock(exclusive=True):
             for path in sorted(self.blob_dir.glob("??/*")):
                 sha = path.parent.name + path.name
-                if not _HEX64.match(sha) or not path.is_file():
+                if not BLOB_NAME.match(sha) or not path.is_file():
                     continue
-                size = path.stat().st_size
+                stat = path.stat()
+                size = stat.st_size
                 blobs, blob_bytes = blobs + 1, blob_bytes + size
                 if sha in referenced:
                     continue
-                if path.stat().st_mtime > cutoff:
+                if stat.st_mtime > cutoff:
                     young += 1
                     continue
                 deleted, deleted_bytes = deleted + 1, deleted_bytes + size

@@ -9,7 +9,6 @@ by the join of its train job, so they count only while that train job is unfinis
 
 from __future__ import annotations
 
-import re
 from typing import Any
 
 import sqlalchemy as sa
@@ -19,16 +18,15 @@ from spherelabel.errors import ConfigError
 
 from ..db import Base, Job, JobStatus
 from ..db.migrate import current_revision
-from ..storage import Collected, Storage
+from ..storage import BLOB_NAME, Collected, Storage
 
-_HEX64 = re.compile(r"^[0-9a-f]{64}$")
 JOIN_ONLY_KEYS = frozenset({"val_probs_sha256"})
 """JSON keys whose blob is needed only until the train job that owns the member is finished."""
 
 
 def _walk(value: Any, out: set[str], *, skip: frozenset[str]) -> None:
     if isinstance(value, str):
-        if _HEX64.match(value):
+        if BLOB_NAME.match(value):
             out.add(value)
     elif isinstance(value, dict):
         for key, item in value.items():
@@ -61,9 +59,8 @@ def referenced_blobs(session: Session) -> set[str]:
         .where(parent.status.in_([JobStatus.queued, JobStatus.running]))
     )
     for (result,) in session.execute(pending):
-        _walk(
-            {k: v for k, v in (result or {}).items() if k in JOIN_ONLY_KEYS}, out, skip=frozenset()
-        )
+        for key in JOIN_ONLY_KEYS:
+            _walk((result or {}).get(key), out, skip=frozenset())
     return out
 
 

@@ -88,6 +88,14 @@ def test_migrations_match_the_models(kind: str, tmp_path: Path) -> None:
             engine.dispose()
 
 
+def _insert_project(conn: sa.Connection) -> None:
+    """Project 1 'p' with the columns every revision has."""
+    conn.execute(sa.text(
+        "INSERT INTO projects (id, name, description, class_schema, grid, features, "
+        "maps, created_at) VALUES (1, 'p', '', '{}', '{}', '{}', '{}', :t)"
+    ), {"t": utcnow()})  # fmt: skip
+
+
 @pytest.mark.parametrize("kind", BACKENDS)
 def test_migration_0002_keeps_rows_and_job_history(kind: str, tmp_path: Path) -> None:
     """0001 with data -> 0002: rows survive the (batch) table copy, a deleted scan's job stays
@@ -97,10 +105,7 @@ def test_migration_0002_keeps_rows_and_job_history(kind: str, tmp_path: Path) ->
         try:
             upgrade(engine, "0001")
             with engine.begin() as conn:
-                conn.execute(sa.text(
-                    "INSERT INTO projects (id, name, description, class_schema, grid, features, "
-                    "maps, created_at) VALUES (1, 'p', '', '{}', '{}', '{}', '{}', :t)"
-                ), {"t": utcnow()})  # fmt: skip
+                _insert_project(conn)
                 conn.execute(sa.text(
                     "INSERT INTO scans (id, project_id, name, source_name, source_format, "
                     "source_sha256, source_bytes, source_index, status, stats, head_version, "
@@ -135,10 +140,7 @@ def test_migration_0003_gives_existing_projects_the_papers_review_map(
         try:
             upgrade(engine, "0002")
             with engine.begin() as conn:
-                conn.execute(sa.text(
-                    "INSERT INTO projects (id, name, description, class_schema, grid, features, "
-                    "maps, created_at) VALUES (1, 'p', '', '{}', '{}', '{}', '{}', :t)"
-                ), {"t": utcnow()})  # fmt: skip
+                _insert_project(conn)
             upgrade(engine, "0003")
             with engine.begin() as conn:
                 got = conn.execute(sa.text("SELECT name, review_map FROM projects")).one()
