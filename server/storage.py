@@ -79,6 +79,10 @@ class BlobWriter:
         self._hash.update(chunk)
         self._fh.write(chunk)
 
+    def flush(self) -> None:
+        """Hand the written bytes to the file, so ``temp_path`` can be read before ``commit``."""
+        self._fh.flush()
+
     def commit(self) -> BlobRef:
         self._fh.flush()
         os.fsync(self._fh.fileno())

@@ -5,7 +5,8 @@ or not queued (taken by another worker, cancelled, finished: a duplicate deliver
 Each task claims the row itself, so exactly one worker runs it.
 
 =========  =======================================================================
-ingest     ``workers.ingest.run_ingest`` (projection, features, cube, previews)
+ingest     ``workers.ingest.run_ingest`` (pose, projection, features, cube, previews; then a
+           predict job when the project has an active model)
 features   the same with the job's FeatureParams overrides
 train      plan + one child job per member (``workers.training``), then the join
 predict    predictions, pseudo-labels, uncertainty, review items (``predicting``)
@@ -38,7 +39,12 @@ def _ingest(ctx: WorkerContext, job: Job) -> None:
     run = JobRun(ctx, job.id)
     with run:
         try:
-            run_ingest(session_factory=ctx.db.session_factory, storage=ctx.storage, job_id=job.id)
+            run_ingest(
+                session_factory=ctx.db.session_factory,
+                storage=ctx.storage,
+                job_id=job.id,
+                enqueue=ctx.enqueue,
+            )
         except KeyboardInterrupt:
             run.requeue("interrupted by a worker shutdown; queued again")
             raise

@@ -1,4 +1,5 @@
-"""The ingest task: uploaded file -> projection -> features -> feature cube -> stored artefacts.
+"""The ingest task: uploaded file -> full read -> scanner pose -> projection -> features -> feature
+cube -> stored artefacts (-> a predict job when the project has an active model).
 
 ``run_ingest`` is the pure processing function of an ``ingest`` (or ``features``) job row; the queue
 wiring calls it with the worker's session factory and storage. It moves the job queued -> running
@@ -7,6 +8,14 @@ scan ``ready`` with its artefacts, or ``failed`` with the reason. Ground-truth l
 with the file become label version 1 (source ``import``) of a scan that has no labels yet, unless
 the upload said ``import_labels=false`` (they then stay the ground-truth layer only).
 Idempotent: running it again replaces the scan's artefact rows (blobs are content-addressed).
+
+The scanner pose comes from the file, from the position a user gave (``Scan.stats``
+``given_position``), or is estimated from the points (``spherelabel.scanner_pose``); a cloud that is
+not a single-position scan fails with the hint to give the position (PATCH scanner_position), as
+does a projection whose points pile up on a handful of pixels: never a one-pixel ``ready``. A
+scan that becomes ready in a project with an active model gets a predict job (pseudo-labels,
+uncertainty, review items) in the same transaction, so new scans arrive pre-labelled. Error
+messages name the file as uploaded, never a server path.
 """
 
 from __future__ import annotations
@@ -14,6 +23,7 @@ from __future__ import annotations
 import os
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,17 +32,33 @@ import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.db import Artefact, Job, JobStatus, JobType, LabelSource, Scan, ScanStatus
+from server.db import (
+    Artefact,
+    Job,
+    JobStatus,
+    JobType,
+    LabelSource,
+    ModelStatus,
+    ModelVersion,
+    Scan,
+    ScanStatus,
+)
 from server.db.session import begin_write
+from server.schemas.jobs import PredictPayload
 from server.services import artefacts as artefacts_service
 from server.services import jobs as jobs_service
 from server.services import labels as labels_service
+from server.services.scans import GIVEN_POSITION, SCANNER_POSITION_HINT, public_error
 from server.storage import Storage
 from spherelabel.errors import LabelError, ScanReadError, SphereLabelError
 from spherelabel.progress import ProgressFn, scaled
 from spherelabel.schemas import ClassSchema
 
 _REPORT_EVERY_S = 0.5
+MIN_VALID_PIXELS = 16
+"""Fewer pixels with a point (of a scan with more points) is no scan seen from its pose."""
+MAX_POINTS_PER_PIXEL = 1000
+"""More points per valid pixel than this: the points pile up, the pose is wrong."""
 
 
 class _Cancelled(Exception):
@@ -72,6 +98,7 @@ class _Inputs:
     features: dict[str, Any]
     maps: dict[str, Any]
     import_labels: bool  # labels of the file -> label version 1 (else ground-truth layer only)
+    given_position: list[float] | None  # a user's scanner position, file coordinates
 
 
 @dataclass
@@ -80,13 +107,22 @@ class _Outputs:
     shape: tuple[int, int]
     stats: dict[str, Any]
     ground_truth: np.ndarray | None
+    pose: dict[str, Any]  # position (world), provenance, score, seconds, matrix
+    source: dict[str, Any]  # what the full read found (the upload's check saw headers only)
 
 
-def run_ingest(*, session_factory: sessionmaker[Session], storage: Storage, job_id: int) -> bool:
+def run_ingest(
+    *,
+    session_factory: sessionmaker[Session],
+    storage: Storage,
+    job_id: int,
+    enqueue: Callable[[int], None] | None = None,
+) -> bool:
     """Process ingest/features job ``job_id``; False if it was not queued (taken, cancelled, done).
 
-    Bad input (a file that does not read, labels that do not fit) fails the job with its message;
-    any other exception fails it with the traceback and is re-raised.
+    Bad input (a file that does not read, labels that do not fit, no single-position scan) fails
+    the job with its message; any other exception fails it with the traceback and is re-raised.
+    ``enqueue`` puts the chained predict job on the queue (without it the row waits for a sweep).
     """
     with session_factory() as session:
         if not jobs_service.start_job(session, job_id=job_id):
@@ -103,7 +139,7 @@ def run_ingest(*, session_factory: sessionmaker[Session], storage: Storage, job_
     try:
         out = _process(storage, inputs, report)
         report(0.97, "saving")
-        version = _commit(session_factory, storage, inputs, out)
+        version, predict_id = _commit(session_factory, storage, inputs, out)
     except _Cancelled:
         _finish(session_factory, job_id, inputs.scan_id, JobStatus.cancelled, "ingest cancelled")
     except SphereLabelError as exc:
@@ -123,8 +159,11 @@ def run_ingest(*, session_factory: sessionmaker[Session], storage: Storage, job_
                     "shape": list(out.shape),
                     "label_version": version,
                     "valid_pixels": out.stats["valid_pixels"],
+                    "predict_job_id": predict_id,
                 },
             )
+        if predict_id is not None and enqueue is not None:
+            enqueue(predict_id)
     return True
 
 
@@ -146,6 +185,7 @@ def _claim_scan(session: Session, job: Job) -> _Inputs | None:
         features=features,
         maps=scan.project.maps,
         import_labels=bool(job.payload.get("import_labels", True)),
+        given_position=scan.stats.get(GIVEN_POSITION),
     )
     begin_write(session)
     session.execute(
@@ -178,69 +218,135 @@ def _read(path: Path, inputs: _Inputs, schema: ClassSchema, notes: list[str]) ->
 
 
 def _process(storage: Storage, inputs: _Inputs, progress: ProgressFn) -> _Outputs:
+    with storage.temp_dir() as tmp:
+        work = Path(tmp)
+        try:
+            return _process_in(work, storage, inputs, progress)
+        except SphereLabelError as exc:  # name the file as uploaded, not the worker's copy
+            raise public_error(exc, shown=inputs.source_name, hidden=work) from None
+
+
+def _pose(scan: Any, inputs: _Inputs) -> tuple[Any, dict[str, Any]]:
+    """The scan with its scanner pose resolved, and what the stats say of it."""
+    from spherelabel.scanner_pose import ScannerPoseError, resolve_scanner_pose
+
+    try:
+        posed = resolve_scanner_pose(scan, given=inputs.given_position)
+    except ScannerPoseError as exc:
+        raise ScannerPoseError(exc.problem, hint=_position_hint(inputs.scan_id)) from None
+    estimate = getattr(posed, "pose_estimate", None)
+    return posed, {
+        "position": posed.scanner_position.tolist(),
+        "provenance": posed.pose_provenance,
+        "score": None if estimate is None else float(estimate.score),
+        "seconds": None if estimate is None else float(estimate.seconds),
+        "matrix": posed.pose.tolist(),
+    }
+
+
+def _position_hint(scan_id: int) -> str:
+    return "give the scanner position: " + SCANNER_POSITION_HINT.replace("{id}", str(scan_id))
+
+
+def _check_spread(projection: Any, points: int, scan_id: int) -> None:
+    """Refuse a projection whose points pile up on a few pixels (a wrong scanner position)."""
+    on_grid = int(np.count_nonzero(projection.inside))
+    valid = int(np.count_nonzero(projection.winner >= 0))
+    few = valid < MIN_VALID_PIXELS and points >= MIN_VALID_PIXELS
+    if few or on_grid > MAX_POINTS_PER_PIXEL * max(valid, 1):
+        raise ScanReadError(
+            f"{on_grid:,} of {points:,} points fall on only {valid:,} pixel(s) of the grid: seen "
+            "from this scanner position the cloud is no scan",
+            hint=_position_hint(scan_id),
+        )
+
+
+def _process_in(work: Path, storage: Storage, inputs: _Inputs, progress: ProgressFn) -> _Outputs:
     from spherelabel.features import FeatureParams, compute_features
+    from spherelabel.io.summary import field_types
     from spherelabel.maps import MapParams, build_cube, label_mask
     from spherelabel.projected import save_projected
     from spherelabel.projection import GridParams, project
 
     schema = ClassSchema.model_validate(inputs.schema)
     notes: list[str] = []
-    with storage.temp_dir() as tmp:
-        work = Path(tmp)
-        source = work / inputs.source_name
-        os.symlink(storage.path(inputs.source_sha256), source)  # readers look at the suffix
-        progress(0.02, "reading")
-        scan = _read(source, inputs, schema, notes)
-        xyz = scan.scanner_xyz()
-        progress(0.1, "projecting")
-        grid = GridParams.model_validate(inputs.grid)
-        projection = project(xyz, grid)
-        fparams = FeatureParams.model_validate(inputs.features)
-        features = compute_features(xyz, fparams, progress=scaled(progress, 0.15, 0.7))
-        cube = build_cube(
-            scan,
-            projection,
-            features,
-            stacks=inputs.maps["stacks"],
-            params=MapParams.model_validate(inputs.maps["params"]),
-            feature_params=fparams,
-            source_sha256=inputs.source_sha256,
-            progress=scaled(progress, 0.7, 0.9),
+    source = work / inputs.source_name
+    os.symlink(storage.path(inputs.source_sha256), source)  # readers look at the suffix
+    progress(0.02, "reading")
+    scan = _read(source, inputs, schema, notes)
+    progress(0.06, "scanner pose")
+    scan, pose = _pose(scan, inputs)
+    xyz = scan.scanner_xyz()
+    progress(0.1, "projecting")
+    grid = GridParams.model_validate(inputs.grid)
+    projection = project(xyz, grid)
+    _check_spread(projection, len(scan), inputs.scan_id)
+    fparams = FeatureParams.model_validate(inputs.features)
+    features = compute_features(xyz, fparams, progress=scaled(progress, 0.15, 0.7))
+    cube = build_cube(
+        scan,
+        projection,
+        features,
+        stacks=inputs.maps["stacks"],
+        params=MapParams.model_validate(inputs.maps["params"]),
+        feature_params=fparams,
+        source_sha256=inputs.source_sha256,
+        progress=scaled(progress, 0.7, 0.9),
+    )
+    gt = None if scan.labels is None else label_mask(projection, scan.labels)
+    folder = save_projected(
+        work / "projected",
+        cube,
+        projection,
+        labels=gt,
+        palette=schema.palette(),
+        point_features=features,
+    )
+    progress(0.92, "storing artefacts")
+    artefacts = [
+        artefacts_service.store_file(
+            storage, path, scan_id=inputs.scan_id, name=path.relative_to(folder).as_posix()
         )
-        gt = None if scan.labels is None else label_mask(projection, scan.labels)
-        folder = save_projected(
-            work / "projected",
-            cube,
-            projection,
-            labels=gt,
-            palette=schema.palette(),
-            point_features=features,
-        )
-        progress(0.92, "storing artefacts")
-        artefacts = [
-            artefacts_service.store_file(
-                storage, path, scan_id=inputs.scan_id, name=path.relative_to(folder).as_posix()
-            )
-            for path in sorted(folder.rglob("*"))
-            if path.is_file()
-        ]
+        for path in sorted(folder.rglob("*"))
+        if path.is_file()
+    ]
     h, w = grid.shape
+    off = projection.outside_count
     stats = {
         "points": len(scan),
         "points_on_grid": int(np.count_nonzero(projection.inside)),
+        "off_grid": {"points": off, "fraction": off / max(len(scan), 1)},
         "valid_pixels": int(np.count_nonzero(cube.valid)),
         "channels": cube.channels,
         "stacks": list(cube.manifest["stacks"]),
         "notes": notes + list(cube.manifest.get("notes", [])),
         "has_ground_truth": gt is not None,
     }
-    return _Outputs(artefacts=artefacts, shape=(h, w), stats=stats, ground_truth=gt)
+    source_stats = {
+        "name": scan.name,
+        "points": len(scan),
+        "points_in_file": scan.report.points_in_file,
+        "dropped_non_finite": scan.report.dropped_non_finite,
+        "fields": field_types(scan),
+        "crs": scan.crs,
+        "schema": scan.schema,
+        "notes": list(scan.report.notes),
+    }
+    return _Outputs(
+        artefacts=artefacts,
+        shape=(h, w),
+        stats=stats,
+        ground_truth=gt,
+        pose=pose,
+        source=source_stats,
+    )
 
 
 def _commit(
     session_factory: sessionmaker[Session], storage: Storage, inputs: _Inputs, out: _Outputs
-) -> int | None:
-    """Swap the scan's artefact rows, mark it ready, import the ground truth as version 1."""
+) -> tuple[int | None, int | None]:
+    """Swap the scan's artefact rows, mark it ready (with a predict job when the project has an
+    active model), import the ground truth as version 1; (label version, predict job id)."""
     with session_factory() as session:
         begin_write(session)
         scan = session.get(Scan, inputs.scan_id)
@@ -252,10 +358,12 @@ def _commit(
         session.add_all(out.artefacts)
         scan.status = ScanStatus.ready
         scan.height, scan.width = out.shape
-        scan.stats = {**scan.stats, "ingest": out.stats}
+        scan.stats = {**scan.stats, "source": out.source, "pose": out.pose, "ingest": out.stats}
+        predict = _predict_job(session, scan)
         session.commit()
+        predict_id = None if predict is None else predict.id
         if out.ground_truth is None or not inputs.import_labels or scan.head_version != 0:
-            return None
+            return None, predict_id
         row = labels_service.save_version(
             session,
             storage,
@@ -267,7 +375,30 @@ def _commit(
             source=LabelSource.imported,
             message="labels of the source file",
         )
-        return row.version
+        return row.version, predict_id
+
+
+def _predict_job(session: Session, scan: Scan) -> Job | None:
+    """A queued predict job of ``scan`` with its project's active model (added, flushed), if any."""
+    active = session.scalar(
+        sa.select(ModelVersion.id).where(
+            ModelVersion.project_id == scan.project_id, ModelVersion.status == ModelStatus.active
+        )
+    )
+    if active is None:
+        return None
+    job = jobs_service.new_job(
+        type=JobType.predict,
+        payload=PredictPayload(
+            project_id=scan.project_id, scan_ids=[scan.id], model_version_id=active
+        ),
+        user=None,
+        project_id=scan.project_id,
+    )
+    job.created_by_id = scan.created_by_id
+    session.add(job)
+    session.flush()
+    return job
 
 
 def _finish(

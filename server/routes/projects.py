@@ -47,13 +47,21 @@ def get_project(project_id: PathId, user: AnnotatorUser, session: SessionDep) ->
     return service.to_read(project, service.scan_counts(session, [project_id]).get(project_id, 0))
 
 
-@router.patch("/{project_id}", response_model=ProjectRead, responses=NOT_FOUND)
+@router.patch(
+    "/{project_id}",
+    response_model=ProjectRead,
+    responses={**NOT_FOUND, 409: {"model": Problem, "description": "a new grid, but scans exist"}},
+)
 def update_project(
     project_id: PathId, body: ProjectUpdate, user: CuratorUser, session: SessionDep
 ) -> ProjectRead:
-    """Change the description or the review map (curators)."""
+    """Change the description, the review map or (while it has no scan) the grid (curators)."""
     project = service.update_project(
-        session, project_id=project_id, description=body.description, review_map=body.review_map
+        session,
+        project_id=project_id,
+        description=body.description,
+        review_map=body.review_map,
+        grid=body.grid,
     )
     return service.to_read(project, service.scan_counts(session, [project_id]).get(project_id, 0))
 

@@ -1,4 +1,5 @@
-"""Scans: streamed upload, registration from the import folder, list with progress, delete."""
+"""Scans: streamed upload, registration from the import folder, list with progress, the scanner
+position (PATCH, ingests again), delete."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ from starlette.concurrency import run_in_threadpool
 
 from ..db import ScanStatus
 from ..deps import AnnotatorUser, CuratorUser, DatabaseDep, SessionDep, SettingsDep, StorageDep
-from ..errors import PROBLEM_RESPONSES, Invalid, Problem, Responses, TooLarge
+from ..errors import PROBLEM_RESPONSES, Problem, Responses, TooLarge
 from ..schemas.ids import MAX_ID
-from ..schemas.scans import ImportFile, ScanDetail, ScanImport, ScanName, ScanRead
+from ..schemas.scans import ImportFile, ScanDetail, ScanImport, ScanName, ScanRead, ScanUpdate
 from ..services import layers as layers_service
 from ..services import projects as projects_service
 from ..services import scans as service
@@ -24,7 +25,10 @@ BAD_FILE: Responses = {
     409: {"model": Problem, "description": "a scan of that name exists in the project"},
     413: {"model": Problem, "description": "larger than SPHERELABEL_MAX_UPLOAD_BYTES"},
     415: {"model": Problem, "description": "format not recognised"},
-    422: {"model": Problem, "description": "corrupt or empty file, bad file name"},
+    422: {
+        "model": Problem,
+        "description": "corrupt, truncated or empty file, bad file name or scanner position",
+    },
 }
 OCTET_BODY: dict[str, Any] = {
     "requestBody": {
@@ -62,14 +66,25 @@ async def upload_scan(
         bool,
         Query(description="the file's labels become label version 1; false: ground truth only"),
     ] = True,
+    scanner_position: Annotated[
+        str | None,
+        Query(
+            max_length=200,
+            description="x,y,z: the scanner position in the file's coordinates (files of one "
+            "scan); default: the file's pose, else estimated from the points",
+            examples=["512301.5,5403020.25,311.8"],
+        ),
+    ] = None,
 ) -> list[ScanRead]:
     """Upload a scan file as the raw request body (streamed to disk, size-limited).
 
-    The file is checked completely; each scan it holds becomes a scan row with a queued
-    ``ingest`` job (projection, features, maps). Nothing is stored for a refused file.
+    The file's headers are checked (bounded memory); each scan it holds becomes a scan row with
+    a queued ``ingest`` job (full read, scanner pose, projection, features, maps). Nothing is
+    stored for a refused file; a fault only the full read finds fails the scan with its reason.
     """
     declared = request.headers.get("content-length")
     service.check_upload_size(int(declared) if declared and declared.isdigit() else None, settings)
+    position = service.parse_position(scanner_position)
 
     def project_exists() -> None:
         with db.session_factory() as session:
@@ -86,8 +101,6 @@ async def upload_scan(
                     f"the upload passed the limit of {settings.max_upload_bytes:,} bytes",
                     limit=settings.max_upload_bytes,
                 ) from None
-        if writer.size == 0:
-            raise Invalid("the request body is empty: send the file's bytes", code="corrupt_file")
 
         def register() -> list[ScanRead]:
             with db.session_factory() as session:
@@ -101,6 +114,7 @@ async def upload_scan(
                     name=name,
                     user=user,
                     import_labels=import_labels,
+                    scanner_position=position,
                 )
                 return service.to_reads(session, scans)
 
@@ -133,6 +147,7 @@ def import_scan(
         name=body.name,
         user=user,
         import_labels=body.import_labels,
+        scanner_position=body.scanner_position,
     )
     return service.to_reads(session, scans)
 
@@ -162,6 +177,30 @@ def list_scans(
 @router.get("/scans/{scan_id}", response_model=ScanDetail, responses=NOT_FOUND)
 def get_scan(scan_id: PathId, user: AnnotatorUser, session: SessionDep) -> ScanDetail:
     return service.to_detail(session, service.get_scan(session, scan_id=scan_id))
+
+
+@router.patch(
+    "/scans/{scan_id}",
+    response_model=ScanDetail,
+    responses={
+        **NOT_FOUND,
+        409: {"model": Problem, "description": "being ingested, or has label versions"},
+    },
+)
+def update_scan(
+    scan_id: PathId,
+    body: ScanUpdate,
+    user: CuratorUser,
+    session: SessionDep,
+    settings: SettingsDep,
+) -> ScanDetail:
+    """Give the scan its scanner position (curators): stored, and the scan is ingested again
+    (a new ingest job; the scan is ``queued``). The fix for a scan that failed with "not a
+    single-position scan", or whose estimated pose is off."""
+    scan = service.set_scanner_position(
+        session, settings, scan_id=scan_id, position=body.scanner_position, user=user
+    )
+    return service.to_detail(session, scan)
 
 
 @router.delete("/scans/{scan_id}", status_code=status.HTTP_204_NO_CONTENT, responses=NOT_FOUND)

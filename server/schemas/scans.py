@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..db import JobStatus, ScanStatus
 
 ScanName = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9 _./()-]{0,199}$")]
+Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
+Position = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
+POSITION_HELP = (
+    "scanner position [x, y, z] in the file's coordinates (metres); wins over the file's pose "
+    "and the estimate; for files of one scan"
+)
+PoseProvenance = Literal["file", "given", "estimated"]
 
 
 class ScanImport(BaseModel):
@@ -25,6 +32,17 @@ class ScanImport(BaseModel):
         True,
         description="the file's labels become label version 1; false keeps them only as the "
         "ground-truth layer",
+    )
+    scanner_position: Position | None = Field(None, description=POSITION_HELP)
+
+
+class ScanUpdate(BaseModel):
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"scanner_position": [512301.5, 5403020.25, 311.8]}]},
+    )
+    scanner_position: Position | None = Field(
+        description=POSITION_HELP + "; null: the file's pose or the estimate again"
     )
 
 
@@ -74,4 +92,22 @@ class ScanRead(BaseModel):
 
 
 class ScanDetail(ScanRead):
-    stats: dict[str, Any]
+    stats: dict[str, Any] = Field(description="what the upload's check and the ingest recorded")
+    scanner_position: list[float] | None = Field(
+        description="the scanner position the scan was projected from (world coordinates)"
+    )
+    pose_provenance: PoseProvenance | None = Field(
+        description="where the pose came from: file (E57/PTX/SphereLabel header), given (by a "
+        "user), estimated (from the points)"
+    )
+    pose_score: float | None = Field(
+        description="the estimate's score (estimated poses only; see the guide)"
+    )
+    given_position: list[float] | None = Field(
+        description="the position a user gave (file coordinates), used from the next ingest on"
+    )
+    off_grid_points: int | None = Field(
+        description="points that fell off the project's grid (outside its zenith range, at the "
+        "scanner, non-finite)"
+    )
+    off_grid_fraction: float | None = Field(description="off_grid_points / points")

@@ -87,9 +87,19 @@ def update_project(
     project_id: int,
     description: str | None = None,
     review_map: str | None = None,
+    grid: GridParams | None = None,
 ) -> Project:
+    """Change what is given; the grid only while the project has no scan (Conflict)."""
     begin_write(session)
     project = get_project(session, project_id=project_id)
+    if grid is not None:
+        scans = scan_counts(session, [project_id]).get(project_id, 0)
+        if scans:
+            raise Conflict(
+                f"project {project.name!r} has {scans} scan(s) whose label masks are on its grid: "
+                "create a new project for another grid"
+            )
+        project.grid = grid.model_dump(mode="json")
     if description is not None:
         project.description = description
     if review_map is not None:

@@ -1,14 +1,20 @@
-"""Scans: storing an upload or an import-folder file byte-identical, validating it as a scan,
-registering one row per scan it holds with a queued ingest job; listing with progress; deleting.
+"""Scans: storing an upload or an import-folder file byte-identical, checking it as a scan,
+registering one row per scan it holds with a queued ingest job; listing with progress; deleting;
+giving a scan its scanner position (which ingests it again).
 
-A file is parsed completely (``spherelabel.io.read_scans``) before any row is written, so a corrupt
-or unsupported file is refused with a 4xx and leaves no half-stored scan.
+The door's check is bounded (``spherelabel.io.probe``: headers only, memory independent of the
+file's size) and runs before any row or blob is written, so a refused file leaves nothing behind.
+Its errors name the file as the user sent it, in the words ``spherelabel info`` uses; no server
+path appears in any message. The full read happens in the ingest job, whose failures (e.g. a bad
+value deep inside a text file) end as a ``failed`` scan with the reader's message.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import sqlalchemy as sa
@@ -16,9 +22,9 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from spherelabel.errors import SphereLabelError
-from spherelabel.io import FORMATS, detect_format, read_scans
+from spherelabel.io import FORMATS, ScanHead, detect_format, probe
 
-from ..db import Job, JobType, Project, Scan, ScanStatus, User
+from ..db import Job, JobType, LabelVersion, Project, Scan, ScanStatus, User
 from ..db.session import begin_write
 from ..errors import Conflict, Invalid, NotFound, TooLarge
 from ..schemas.jobs import IngestPayload
@@ -28,6 +34,12 @@ from ..storage import BlobRef, BlobWriter, Storage
 from . import jobs as jobs_service
 from . import projects as projects_service
 
+GIVEN_POSITION = "given_position"
+"""Key of ``Scan.stats`` holding the scanner position a user gave ([x, y, z], file coordinates)."""
+SCANNER_POSITION_HINT = (
+    'PATCH /api/v1/scans/{id} with {"scanner_position": [x, y, z]} (file coordinates), or upload '
+    "with ?scanner_position=x,y,z"
+)
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 _SUFFIXES = {s for f in FORMATS.values() for s in f.suffixes}
 
@@ -52,28 +64,73 @@ def check_upload_size(declared: int | None, settings: Settings) -> None:
         )
 
 
-def _parse(path: Path, settings: Settings) -> tuple[str, list[dict[str, object]]]:
-    """Format and per-scan summaries of a complete file; SphereLabelError if it is not a scan."""
-    fmt = detect_format(path)
-    scans = read_scans(path, fmt=fmt, max_bytes=settings.max_upload_bytes)
-    if not scans:
-        raise Invalid(f"{path.name}: the file holds no scan", code="corrupt_file")
-    summaries = []
-    for s in scans:
-        summaries.append(
-            {
-                "name": s.name,
-                "points": len(s),
-                "has_labels": s.labels is not None,
-                "has_rgb": s.rgb is not None,
-                "has_intensity": s.intensity is not None,
-                "crs": s.crs,
-                "schema": s.schema,
-                "dropped_non_finite": s.report.dropped_non_finite,
-                "notes": list(s.report.notes),
-            }
+def public_error(exc: SphereLabelError, *, shown: str, hidden: Path) -> SphereLabelError:
+    """``exc`` naming the file ``shown`` (as the user sent it) instead of the server's copy under
+    ``hidden``; any mention of ``hidden`` (a library quoting its path) is replaced too."""
+
+    def clean(text: str) -> str:
+        for secret in (str(hidden / shown), str(hidden), str(hidden.resolve())):
+            text = text.replace(secret, shown)
+        return text
+
+    out = type(exc)(clean(exc.problem), path=shown, hint=clean(exc.hint))
+    out.__cause__ = None
+    return out
+
+
+def parse_position(text: str | None) -> tuple[float, float, float] | None:
+    """``"x,y,z"`` (a query parameter) -> three finite numbers; Invalid otherwise."""
+    if text is None or not text.strip():
+        return None
+    parts = text.replace(" ", "").split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise Invalid(
+            f"scanner_position must be three numbers x,y,z in the file's coordinates, got {text!r}"
         )
-    return fmt, summaries
+    return values[0], values[1], values[2]
+
+
+def _probe(path: Path, shown: str, settings: Settings) -> tuple[str, list[ScanHead]]:
+    """Format and per-scan headers of a complete file, in bounded memory; SphereLabelError naming
+    ``shown`` if the headers say it is not a scan."""
+    try:
+        return probe(path, max_bytes=settings.max_upload_bytes)
+    except SphereLabelError as exc:
+        raise public_error(exc, shown=shown, hidden=path.parent) from None
+
+
+def _check_position(
+    heads: list[ScanHead], position: Sequence[float] | None, shown: str
+) -> list[float] | None:
+    if position is None:
+        return None
+    if len(heads) != 1:
+        raise Invalid(
+            f"{shown}: scanner_position applies to a file of one scan, this one holds "
+            f"{len(heads)} (each has its pose in the file)"
+        )
+    return [float(v) for v in position]
+
+
+def _scan_names(heads: list[ScanHead], name: str | None) -> list[str]:
+    if not name:
+        return [h.name[:255] for h in heads]
+    return [name] if len(heads) == 1 else [f"{name}/scan{i}"[:255] for i in range(len(heads))]
+
+
+def _check_names_free(session: Session, project: Project, names: list[str]) -> None:
+    taken = list(
+        session.scalars(
+            sa.select(Scan.name).where(Scan.project_id == project.id, Scan.name.in_(names))
+        )
+    )
+    if taken:
+        shown = ", ".join(repr(n) for n in taken)
+        raise Conflict(f"project {project.name!r} has a scan named {shown} already")
 
 
 def register_file(
@@ -87,22 +144,30 @@ def register_file(
     name: str | None,
     user: User,
     import_labels: bool = True,
+    scanner_position: Sequence[float] | None = None,
 ) -> list[Scan]:
-    """Validate the complete temp file of ``writer``, store it, add scans + ingest jobs.
+    """Check the complete temp file of ``writer`` (headers), store it, add scans + ingest jobs.
 
-    The writer is committed only once the file parsed; rows are added in one transaction.
-    ``import_labels``: the file's labels become label version 1 (else only the ground truth).
+    The writer is committed only once the file passed and its scan names are free; rows are
+    added in one transaction. ``import_labels``: the file's labels become label version 1 (else
+    only the ground truth). ``scanner_position``: [x, y, z] in the file's coordinates, for a
+    file of one scan (the ingest job uses it instead of the file's pose or an estimate).
     """
     project = projects_service.get_project(session, project_id=project_id)
-    session.commit()  # no transaction stays open while the file is parsed
+    session.commit()  # no transaction stays open while the file is checked
     safe = safe_filename(filename)
+    writer.flush()
     with storage.temp_dir() as work:
         named = Path(work) / safe
         os.link(writer.temp_path, named)  # the readers look at the suffix
-        fmt, summaries = _parse(named, settings)  # labels are mapped at ingest
+        fmt, heads = _probe(named, safe, settings)  # points and labels are read at ingest
+    given = _check_position(heads, scanner_position, safe)
+    names = _scan_names(heads, name)
+    _check_names_free(session, project, names)
+    session.commit()
     blob = writer.commit()
     return _add_scans(
-        session, settings, project, blob, safe, fmt, summaries, name, user, import_labels
+        session, settings, project, blob, safe, fmt, heads, names, user, import_labels, given
     )
 
 
@@ -113,28 +178,31 @@ def _add_scans(
     blob: BlobRef,
     source_name: str,
     fmt: str,
-    summaries: list[dict[str, object]],
-    name: str | None,
+    heads: list[ScanHead],
+    names: list[str],
     user: User,
     import_labels: bool,
+    given: list[float] | None,
 ) -> list[Scan]:
-    begin_write(session)  # the parse took a while: start a fresh transaction as a writer
+    begin_write(session)  # the check took a while: start a fresh transaction as a writer
     rows = []
-    for index, summary in enumerate(summaries):
-        scan_name = str(summary["name"])
-        if name:
-            scan_name = name if len(summaries) == 1 else f"{name}/scan{index}"
+    for index, (head, scan_name) in enumerate(zip(heads, names, strict=True)):
+        stats: dict[str, object] = {
+            "source": {"name": head.name, "points": head.points, "has_pose": head.has_pose}
+        }
+        if given is not None:
+            stats[GIVEN_POSITION] = given
         rows.append(
             Scan(
                 project_id=project.id,
-                name=scan_name[:255],
+                name=scan_name,
                 source_name=source_name,
                 source_format=fmt,
                 source_sha256=blob.sha256,
                 source_bytes=blob.size,
                 source_index=index,
                 status=ScanStatus.queued,
-                stats={"source": summary},
+                stats=stats,
                 created_by_id=user.id,
             )
         )
@@ -153,7 +221,7 @@ def _add_scans(
         ]
         session.add_all(jobs)
         session.commit()
-    except IntegrityError:
+    except IntegrityError:  # a concurrent upload took a name since the check (its blob: gc)
         session.rollback()
         taken = ", ".join(repr(s.name) for s in rows)
         raise Conflict(f"project {project.name!r} has a scan named {taken} already") from None
@@ -186,6 +254,7 @@ def register_import(
     name: str | None,
     user: User,
     import_labels: bool = True,
+    scanner_position: Sequence[float] | None = None,
 ) -> list[Scan]:
     path = import_path(settings, relative)
     projects_service.get_project(session, project_id=project_id)
@@ -205,6 +274,7 @@ def register_import(
             name=name,
             user=user,
             import_labels=import_labels,
+            scanner_position=scanner_position,
         )
     finally:
         writer.discard()
@@ -264,6 +334,51 @@ def delete_scan(session: Session, *, scan_id: int) -> None:
     session.commit()
 
 
+def set_scanner_position(
+    session: Session,
+    settings: Settings | None,
+    *,
+    scan_id: int,
+    position: Sequence[float] | None,
+    user: User,
+) -> Scan:
+    """Store the scanner position a user gave ([x, y, z] file coordinates; None: use the file's
+    pose or an estimate again) and ingest the scan again (a new ingest job; the scan is queued).
+
+    Refused (409) while the scan is being ingested, and for a scan with label versions: its masks
+    are on the current projection (delete it and upload it again with the position)."""
+    begin_write(session)
+    scan = get_scan(session, scan_id=scan_id)
+    if scan.status in (ScanStatus.queued, ScanStatus.processing):
+        raise Conflict(f"scan {scan_id} is being ingested: give its position once that ended")
+    versions = session.scalar(
+        sa.select(sa.func.count(LabelVersion.id)).where(LabelVersion.scan_id == scan_id)
+    )
+    if versions:
+        raise Conflict(
+            f"scan {scan_id} has {versions} label version(s) on its current projection: delete "
+            "it and upload the file again with ?scanner_position=x,y,z"
+        )
+    stats = {k: v for k, v in scan.stats.items() if k != GIVEN_POSITION}
+    if position is not None:
+        stats[GIVEN_POSITION] = [float(v) for v in position]
+    previous = _ingest_jobs(session, [scan_id]).get(scan_id)
+    import_labels = True if previous is None else bool(previous.payload.get("import_labels", True))
+    scan.stats = stats
+    scan.status, scan.error = ScanStatus.queued, None
+    job = jobs_service.new_job(
+        type=JobType.ingest,
+        payload=IngestPayload(scan_id=scan_id, import_labels=import_labels),
+        user=user,
+        project_id=scan.project_id,
+        scan_id=scan_id,
+    )
+    session.add(job)
+    session.commit()
+    jobs_service.enqueue(settings, [job.id])
+    return scan
+
+
 def _ingest_jobs(session: Session, scan_ids: list[int]) -> dict[int, Job]:
     if not scan_ids:
         return {}
@@ -310,5 +425,20 @@ def _read(scan: Scan, job: Job | None, model: type[ScanRead]) -> ScanRead:
         ingest_status=None if job is None else job.status,
         ingest_progress=None if job is None else job.progress,
         created_at=scan.created_at,
-        **({"stats": scan.stats} if model is ScanDetail else {}),
+        **(_detail_fields(scan) if model is ScanDetail else {}),
     )
+
+
+def _detail_fields(scan: Scan) -> dict[str, object]:
+    """The pose and the off-grid count the ingest recorded (None before it ran)."""
+    pose = scan.stats.get("pose") or {}
+    off = (scan.stats.get("ingest") or {}).get("off_grid") or {}
+    return {
+        "stats": scan.stats,
+        "scanner_position": pose.get("position"),
+        "pose_provenance": pose.get("provenance"),
+        "pose_score": pose.get("score"),
+        "given_position": scan.stats.get(GIVEN_POSITION),
+        "off_grid_points": off.get("points"),
+        "off_grid_fraction": off.get("fraction"),
+    }

@@ -6,6 +6,16 @@ atomically. Bad input raises the typed errors of ``spherelabel.errors``.
 """
 
 from ..scan import ReadReport
-from .registry import FORMATS, detect_format, read_scan, read_scans, write_scan
+from .probe import ScanHead
+from .registry import FORMATS, detect_format, probe, read_scan, read_scans, write_scan
 
-__all__ = ["FORMATS", "ReadReport", "detect_format", "read_scan", "read_scans", "write_scan"]
+__all__ = [
+    "FORMATS",
+    "ReadReport",
+    "ScanHead",
+    "detect_format",
+    "probe",
+    "read_scan",
+    "read_scans",
+    "write_scan",
+]

@@ -19,6 +19,7 @@ from ..scan import Scan
 from ..schemas import ClassSchema, load_schema
 from .atomic import atomic_output
 from .options import ReadOptions, WriteOptions
+from .probe import ScanHead, probe_scans
 from .raw import finish
 
 
@@ -141,6 +142,8 @@ def read_scans(
         if fmt:
             raise ScanReadError(f"columns= applies to delimited text, not {spec.name}", path=path)
         spec = FORMATS["text"]  # a column mapping says how to read any .txt
+    # the header's faults in the words of the server's check (which reads headers only)
+    probe_scans(path, spec.name, columns=bool(columns))
     opts = ReadOptions(schema=_schema(schema), columns=columns)
     module = importlib.import_module(f"{__package__}.{spec.module}")
     try:
@@ -162,6 +165,18 @@ def read_scans(
             hint="set each scan's pose with Scan.with_pose",
         )
     return [finish(raw, path=path, pose=pose) for raw in raws]
+
+
+def probe(
+    path: str | Path, *, fmt: str | None = None, max_bytes: int | None = None
+) -> tuple[str, list[ScanHead]]:
+    """The format of ``path`` and what its headers declare, in bounded memory (``probe_scans``).
+
+    Refuses what ``read_scans`` would refuse from the headers alone, with the same error."""
+    path = Path(path)
+    _check_file(path, max_bytes)
+    spec = format_named(fmt) if fmt else format_named(detect_format(path))
+    return spec.name, probe_scans(path, spec.name)
 
 
 def read_scan(
