@@ -26,7 +26,7 @@ export class OfflineError extends Error {}
 
 /** @typedef {{id:number,name:string,color:string}} ClassInfo */
 /** @typedef {{id:number,name:string,description:string,schema_name:string,classes:ClassInfo[],void:number|null,shape:[number,number],stacks:string[],review_map:'mutual_info'|'entropy',scan_count:number}} Project */
-/** @typedef {{id:number,project_id:number,name:string,status:string,error:string|null,height:number|null,width:number|null,head_version:number,labelled_pct:number,verified_pct:number,mean_uncertainty:number|null,ingest_status:string|null,ingest_progress:number|null,stats?:any}} Scan */
+/** @typedef {{id:number,project_id:number,name:string,status:string,error:string|null,height:number|null,width:number|null,head_version:number,labelled_pct:number,verified_pct:number,mean_uncertainty:number|null,ingest_status:string|null,ingest_progress:number|null,stats?:any,scanner_position?:number[]|null,pose_provenance?:string|null,pose_score?:number|null,off_grid_points?:number|null,off_grid_fraction?:number|null}} Scan */
 /** @typedef {{scan_id:number,version:number,parent_version:number|null,author_id:number|null,source:string,labelled_pixels:number,created_at:string,message:string}} LabelVersion */
 /** @typedef {{name:string,kind:"stack"|"channel"|"map"|"ground_truth"|"prediction",channels:string[],png:string|null,npy:string|null}} LayerInfo */
 /** @typedef {{id:number,type:string,status:string,progress:number,message:string,payload:any,result:any,error:string|null,project_id:number|null,scan_id:number|null,created_at:string,started_at:string|null,finished_at:string|null}} Job */

@@ -23,6 +23,7 @@ import { showConflict, offerDraft } from "../annotate/panels.js";
 import { attachCanvas } from "../annotate/canvas.js";
 import { mountGuideline } from "../annotate/guideline.js";
 import { linkViewer } from "../annotate/link.js";
+import { scanInfo } from "../annotate/scaninfo.js";
 
 /** @typedef {"pseudo"|"mi"|"entropy"|"labels"|"error"|"diff"} OverlayId */
 /** @type {Array<{id: OverlayId, label: string, key: string, opacity: number, visible: boolean, live?: boolean}>} */
@@ -113,7 +114,7 @@ export async function mount(root, { id, query }) {
     h("div", { class: "palette", role: "radiogroup", "aria-label": "Classes" }, ...classButtons),
     h("div", { class: "workspace" }, stage,
       h("aside", { class: "side" },
-        minimapCanvas, conflictPanel, draftPanel, reviewBox, guidelineBox,
+        minimapCanvas, conflictPanel, draftPanel, reviewBox, guidelineBox, scanInfo(scan),
         h("section", { class: "panel-box" }, h("h3", {}, "Under the cursor"), readout),
         h("section", { class: "panel-box" }, h("h3", {}, "Layers"),
           h("label", {}, "Base ", baseSelect),

@@ -49,7 +49,10 @@ async function loadThumbnail(scanId, holder) {
 /** @param {api.Scan} s */
 function statusCell(s) {
   if (s.status === "ready") return h("span", { class: "status ready" }, "ready");
-  if (s.status === "failed") return h("span", { class: "status failed", title: s.error || "" }, "failed");
+  if (s.status === "failed") {
+    return h("div", {}, h("span", { class: "status failed", title: s.error || "" }, "failed"),
+      s.error ? h("div", { class: "error small scan-error" }, s.error.split("\n").slice(-1)[0].slice(0, 300)) : null);
+  }
   const pct = 100 * (s.ingest_progress || 0);
   return h("div", {}, h("span", { class: `status ${s.status}` }, s.status), progressBar(pct, "ingest"));
 }
