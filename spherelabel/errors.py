@@ -41,3 +41,15 @@ class LabelError(SphereLabelError):
 
 class ConfigError(SphereLabelError):
     """A configuration file (class schema, grid, features) is invalid."""
+
+
+class ScannerPoseError(SphereLabelError):
+    """No scanner position can be told for a scan (a merged plot, too few points, a bad value).
+
+    One line: the problem, then ``; `` and the hint (which names the option to give it).
+    """
+
+    def _message(self) -> str:
+        head = f"{self.path}: " if self.path else ""
+        tail = f"; {self.hint}" if self.hint else ""
+        return f"{head}{self.problem}{tail}".replace("\n", " ")

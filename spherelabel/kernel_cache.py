@@ -23,6 +23,7 @@ KERNEL_MODULES = (
     "neighbours",
     "pixel_kernels",
     "projection",
+    "scanner_pose",
     "search",
     "tiles",
 )

@@ -67,6 +67,24 @@ class GridParams(BaseModel):
             where = ".".join(str(p) for p in first["loc"]) or "grid"
             raise ConfigError(f"grid {where}: {first['msg']}", path=source) from None
 
+    @classmethod
+    def covering(
+        cls, xyz: np.ndarray, step_v_deg: float = 0.25, step_h_deg: float = 0.25, **kw: Any
+    ) -> GridParams:
+        """The grid whose zenith range covers every point of (N, 3) scanner-frame ``xyz``
+        (``auto_zenith_range``); other fields from ``kw`` (``inverted``, ``azimuth_origin_deg``).
+        """
+        lo, hi = auto_zenith_range(xyz, step_v_deg, inverted=bool(kw.get("inverted", False)))
+        return cls.parse(
+            {
+                "step_v_deg": step_v_deg,
+                "step_h_deg": step_h_deg,
+                "zenith_min_deg": lo,
+                "zenith_max_deg": hi,
+                **kw,
+            }
+        )
+
     @property
     def shape(self) -> tuple[int, int]:
         """(H, W): rows cover the zenith range (last partial step included), columns 360°."""
@@ -89,6 +107,8 @@ class Projection:
             non-finite).
         winner_range: (H, W) float32 range of the winner; 0 where no point.
         grid: the grid used.
+        above_count: points above the zenith range (θ < θmin), off the grid.
+        below_count: points below it (θ > θmax), off the grid.
     """
 
     winner: np.ndarray
@@ -99,6 +119,8 @@ class Projection:
     range_m: np.ndarray
     winner_range: np.ndarray
     grid: GridParams
+    above_count: int = 0
+    below_count: int = 0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -106,7 +128,50 @@ class Projection:
 
     @property
     def outside_count(self) -> int:
+        """Points not on the grid: off its zenith range, at r = 0 or non-finite."""
         return int(len(self.inside) - np.count_nonzero(self.inside))
+
+    @property
+    def off_grid_count(self) -> int:
+        """Points with a direction that falls outside the grid's zenith range."""
+        return self.above_count + self.below_count
+
+    def off_grid_summary(self) -> dict[str, Any]:
+        """JSON-ready account of the points the grid does not hold (CLI line, manifest, stats).
+
+        ``off_grid`` = ``above`` + ``below`` the zenith range; ``no_direction`` = at the scanner
+        (r = 0) or non-finite; ``fraction`` = off_grid / points.
+        """
+        n = len(self.inside)
+        off = self.off_grid_count
+        return {
+            "points": n,
+            "on_grid": int(np.count_nonzero(self.inside)),
+            "off_grid": off,
+            "above": self.above_count,
+            "below": self.below_count,
+            "no_direction": self.outside_count - off,
+            "fraction": off / n if n else 0.0,
+            "zenith_min_deg": self.grid.zenith_min_deg,
+            "zenith_max_deg": self.grid.zenith_max_deg,
+        }
+
+    def off_grid_line(self) -> str | None:
+        """One line for the user when points fell off the zenith range, else None."""
+        if not self.off_grid_count:
+            return None
+        g = self.grid
+        where = []
+        if self.above_count:
+            where.append(f"{self.above_count:,} above {g.zenith_min_deg:g}°")
+        if self.below_count:
+            where.append(f"{self.below_count:,} below {g.zenith_max_deg:g}°")
+        share = 100 * self.off_grid_count / len(self.inside)
+        return (
+            f"{self.off_grid_count:,} points ({share:.1f} %) fell outside the zenith range "
+            f"{g.zenith_min_deg:g}–{g.zenith_max_deg:g}° ({', '.join(where)}); "
+            "widen it with --zenith auto|full|MIN,MAX"
+        )
 
 
 @nb.njit(cache=True, inline="always")
@@ -214,6 +279,27 @@ def angles(xyz: np.ndarray, grid: GridParams | None = None) -> tuple[np.ndarray,
     return _angles_kernel(pts, bool(grid is not None and grid.inverted))
 
 
+def auto_zenith_range(
+    xyz: np.ndarray, step_v_deg: float, *, inverted: bool = False
+) -> tuple[float, float]:
+    """(θmin, θmax) in degrees covering every direction of (N, 3) scanner-frame ``xyz``.
+
+    Rounded outward to whole multiples of ``step_v_deg`` (so rows of scans with the same step
+    line up) and clamped to 0–180°; the full sphere when no point has a direction.
+    """
+    theta, _ = angles(xyz, GridParams(inverted=inverted))
+    theta = theta[np.isfinite(theta)]
+    if not len(theta):
+        return 0.0, 180.0
+    lo_deg, hi_deg = math.degrees(float(theta.min())), math.degrees(float(theta.max()))
+    lo = max(0.0, math.floor(lo_deg / step_v_deg + 1e-9) * step_v_deg)
+    hi = min(180.0, math.ceil(hi_deg / step_v_deg - 1e-9) * step_v_deg)
+    if hi - lo < step_v_deg:  # every direction on one row boundary: one row
+        hi = min(180.0, lo + step_v_deg)
+        lo = max(0.0, hi - step_v_deg)
+    return round(lo, 9), round(hi, 9)
+
+
 def pixel_of(theta: np.ndarray, phi: np.ndarray, grid: GridParams) -> tuple[np.ndarray, np.ndarray]:
     """(row, col) int32 of zenith/azimuth angles (radians); both -1 where outside the grid.
 
@@ -257,6 +343,9 @@ def project(xyz: np.ndarray, grid: GridParams | None = None) -> Projection:
     winner_range = np.zeros(h * w, dtype=np.float32)
     has = winner >= 0
     winner_range[has] = range_m[winner[has]]
+    off = np.flatnonzero(~inside & (range_m > 0))  # NaN compares False: non-finite excluded
+    theta, _ = angles(pts[off], grid) if len(off) else (np.zeros(0), None)
+    above = int(np.count_nonzero(theta < math.radians(grid.zenith_min_deg)))
     return Projection(
         winner=winner.reshape(h, w),
         pixel=pixel,
@@ -266,6 +355,8 @@ def project(xyz: np.ndarray, grid: GridParams | None = None) -> Projection:
         range_m=range_m,
         winner_range=winner_range.reshape(h, w),
         grid=grid,
+        above_count=above,
+        below_count=int(np.count_nonzero(theta > math.radians(grid.zenith_max_deg))),
     )
 
 

@@ -7,6 +7,7 @@ Coordinates are kept as float32 *relative to* a float64 ``offset`` so that geore
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,10 @@ class Scan:
         xyz: (N, 3) float32, world coordinates minus ``offset``.
         offset: (3,) float64 added to ``xyz`` to get world coordinates.
         pose: (4, 4) float64 scanner-to-world transform; translation = scanner position in world.
+        pose_provenance: where ``pose`` came from: "file" (read from the file, or the file is in
+            the scanner's own frame), "given" (by the user), "estimated" (from the points, see
+            ``spherelabel.scanner_pose``); None while not settled (``resolve_scanner_pose``).
+        pose_estimate: the estimate's numbers (``PositionEstimate.to_dict``) when estimated.
         intensity: (N,) float32 or None (raw units of the file).
         rgb: (N, 3) uint8 or None.
         labels: (N,) uint8 class ids in ``schema`` or None; 255 = not labelled.
@@ -47,6 +52,8 @@ class Scan:
     xyz: np.ndarray
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
     pose: np.ndarray = field(default_factory=lambda: np.eye(4))
+    pose_provenance: str | None = None
+    pose_estimate: dict[str, Any] | None = None
     intensity: np.ndarray | None = None
     rgb: np.ndarray | None = None
     labels: np.ndarray | None = None
@@ -61,6 +68,8 @@ class Scan:
         self.xyz = np.ascontiguousarray(self.xyz, dtype=np.float32)
         self.offset = np.asarray(self.offset, dtype=np.float64).reshape(3)
         self.pose = np.asarray(self.pose, dtype=np.float64).reshape(4, 4)
+        if self.pose_provenance not in (None, "file", "given", "estimated"):
+            raise ScanReadError(f"unknown pose provenance {self.pose_provenance!r}")
         n = len(self.xyz)
         if self.xyz.ndim != 2 or self.xyz.shape[1] != 3:
             raise ScanReadError(f"xyz must be (N, 3), got {self.xyz.shape}", path=self.source)
@@ -98,9 +107,14 @@ class Scan:
         # when the cores are busy
         return np.ascontiguousarray(np.einsum("ij,jk->ik", local, rot).astype(np.float32))
 
-    def with_pose(self, pose: np.ndarray) -> Scan:
+    def with_pose(self, pose: np.ndarray, provenance: str | None = "given") -> Scan:
         """A copy with another scanner pose (4×4 scanner-to-world); points are unchanged."""
-        return replace(self, pose=np.asarray(pose, dtype=np.float64))
+        return replace(
+            self,
+            pose=np.asarray(pose, dtype=np.float64),
+            pose_provenance=provenance,
+            pose_estimate=None,
+        )
 
     def subset(self, index: np.ndarray) -> Scan:
         """A copy holding only the points selected by ``index`` (bool mask or int indices)."""

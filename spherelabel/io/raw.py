@@ -166,6 +166,7 @@ def finish(raw: RawScan, *, path: Path, pose: np.ndarray | None = None) -> Scan:
         xyz=xyz,
         offset=offset,
         pose=pose_mat,
+        pose_provenance=None if known is None else "given" if pose is not None else "file",
         intensity=take(raw.intensity),
         rgb=take(raw.rgb),
         labels=take(raw.labels),
