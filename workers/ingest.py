@@ -107,7 +107,7 @@ class _Outputs:
     shape: tuple[int, int]
     stats: dict[str, Any]
     ground_truth: np.ndarray | None
-    pose: dict[str, Any]  # position (world), provenance, score, seconds, matrix
+    pose: dict[str, Any]  # position (world), provenance, score, estimate, matrix
     source: dict[str, Any]  # what the full read found (the upload's check saw headers only)
 
 
@@ -234,12 +234,12 @@ def _pose(scan: Any, inputs: _Inputs) -> tuple[Any, dict[str, Any]]:
         posed = resolve_scanner_pose(scan, given=inputs.given_position)
     except ScannerPoseError as exc:
         raise ScannerPoseError(exc.problem, hint=_position_hint(inputs.scan_id)) from None
-    estimate = getattr(posed, "pose_estimate", None)
+    estimate = posed.pose_estimate  # the estimate's numbers (estimated poses only)
     return posed, {
         "position": posed.scanner_position.tolist(),
         "provenance": posed.pose_provenance,
-        "score": None if estimate is None else float(estimate.score),
-        "seconds": None if estimate is None else float(estimate.seconds),
+        "score": None if estimate is None else estimate["score"],
+        "estimate": estimate,
         "matrix": posed.pose.tolist(),
     }
 
@@ -311,11 +311,10 @@ def _process_in(work: Path, storage: Storage, inputs: _Inputs, progress: Progres
         if path.is_file()
     ]
     h, w = grid.shape
-    off = projection.outside_count
     stats = {
         "points": len(scan),
         "points_on_grid": int(np.count_nonzero(projection.inside)),
-        "off_grid": {"points": off, "fraction": off / max(len(scan), 1)},
+        "off_grid": projection.off_grid_summary(),
         "valid_pixels": int(np.count_nonzero(cube.valid)),
         "channels": cube.channels,
         "stacks": list(cube.manifest["stacks"]),

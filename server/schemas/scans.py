@@ -107,7 +107,7 @@ class ScanDetail(ScanRead):
         description="the position a user gave (file coordinates), used from the next ingest on"
     )
     off_grid_points: int | None = Field(
-        description="points that fell off the project's grid (outside its zenith range, at the "
-        "scanner, non-finite)"
+        description="points whose direction falls outside the project's zenith range (no mask "
+        "pixel labels them; stats.ingest.off_grid also counts those without a direction)"
     )
     off_grid_fraction: float | None = Field(description="off_grid_points / points")

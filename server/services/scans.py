@@ -439,6 +439,6 @@ def _detail_fields(scan: Scan) -> dict[str, object]:
         "pose_provenance": pose.get("provenance"),
         "pose_score": pose.get("score"),
         "given_position": scan.stats.get(GIVEN_POSITION),
-        "off_grid_points": off.get("points"),
+        "off_grid_points": off.get("off_grid"),
         "off_grid_fraction": off.get("fraction"),
     }

@@ -56,12 +56,14 @@ def run_job(client: TestClient, job_id: object) -> None:
     )
 
 
-def shell(n: int, seed: int = 0, radius: float = 6.0) -> CloudScan:
-    """``n`` points on a sphere shell around the scanner at the origin, below the horizon too."""
+def shell(n: int, seed: int = 0, radius: float = 6.0, *, upper: bool = False) -> CloudScan:
+    """``n`` points on a sphere shell around the scanner at the origin: its lower half (on a
+    45–180° grid), or the whole sphere (``upper``)."""
     rng = np.random.default_rng(seed)
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    d[:, 2] = -np.abs(d[:, 2])  # the lower half: on a 45–180° grid
+    if not upper:
+        d[:, 2] = -np.abs(d[:, 2])
     xyz = (d * radius).astype(np.float32)
     return CloudScan(xyz=xyz, intensity=rng.uniform(0, 1000, n).astype(np.float32), name="tiny")
 
@@ -94,9 +96,10 @@ def cli_reason(folder: Path, name: str, capsys: pytest.CaptureFixture[str]) -> s
 def test_a_100_point_ply_uploads_and_ingests(
     client: TestClient, curator: Account, tmp_path: Path
 ) -> None:
-    path = write_scan(shell(100), tmp_path / "tiny.ply")
+    path = write_scan(shell(100, upper=True), tmp_path / "tiny.ply")
     assert path.stat().st_size < 2500  # the 2 KB file of the report
-    project = new_project(client, curator)
+    full = {**TEST_GRID, "zenith_min_deg": 0.0}
+    project = new_project(client, curator, grid=full)
     r = post_file(client, curator, project["id"], "tiny.ply", path.read_bytes())
     assert r.status_code == 201, r.text  # type: ignore[attr-defined]
     (scan,) = r.json()  # type: ignore[attr-defined]
@@ -105,7 +108,8 @@ def test_a_100_point_ply_uploads_and_ingests(
     got = detail(client, curator, scan["id"])
     assert got["status"] == "ready", got["error"]
     assert got["stats"]["source"]["points"] == 100
-    assert got["pose_provenance"] in {"file", "estimated"}
+    # too few points to estimate a position: the file's origin, inside the points, is kept
+    assert got["pose_provenance"] == "file" and got["scanner_position"] == [0.0, 0.0, 0.0]
     assert got["off_grid_points"] == 0
 
 
@@ -232,7 +236,7 @@ def test_a_scan_with_label_versions_keeps_its_pose(
     client: TestClient, curator: Account, tmp_path: Path
 ) -> None:
     project = new_project(client, curator)
-    body = write_scan(toy_scan(step_deg=2.0), tmp_path / "lab.ply").read_bytes()
+    body = write_scan(toy_scan(), tmp_path / "lab.ply").read_bytes()
     (scan,) = post_file(client, curator, project["id"], "lab.ply", body).json()  # type: ignore[attr-defined]
     run_job(client, scan["ingest_job_id"])
     assert detail(client, curator, scan["id"])["head_version"] == 1
@@ -245,12 +249,10 @@ def test_a_scan_with_label_versions_keeps_its_pose(
 def test_points_piled_on_a_few_pixels_fail_the_scan_instead_of_a_one_pixel_ready(
     client: TestClient, curator: Account, tmp_path: Path
 ) -> None:
-    """A far given position: every point on one or two pixels -> failed, with the way out."""
+    """A far given position: every point on a few pixels -> failed, with the way out."""
     project = new_project(client, curator)
     body = write_scan(shell(5000), tmp_path / "far.ply").read_bytes()
-    r = post_file(
-        client, curator, project["id"], "far.ply", body, scanner_position="4000000,0,4000000"
-    )
+    r = post_file(client, curator, project["id"], "far.ply", body, scanner_position="600,0,600")
     (scan,) = r.json()  # type: ignore[attr-defined]
     run_job(client, scan["ingest_job_id"])
     got = detail(client, curator, scan["id"])
@@ -280,7 +282,8 @@ def test_project_grid_defaults_to_the_full_sphere_and_is_fixed_once_scans_exist(
     )
     assert bad.status_code == 422
     body = write_scan(shell(2000), tmp_path / "s.ply").read_bytes()
-    (scan,) = post_file(client, curator, project["id"], "s.ply", body).json()  # type: ignore[attr-defined]
+    at = {"scanner_position": "0,0,0"}
+    (scan,) = post_file(client, curator, project["id"], "s.ply", body, **at).json()  # type: ignore[attr-defined]
     r = client.patch(url, json={"grid": TEST_GRID}, headers=curator.headers)
     assert r.status_code == 409 and "scan" in r.json()["detail"]
     run_job(client, scan["ingest_job_id"])
@@ -289,4 +292,83 @@ def test_project_grid_defaults_to_the_full_sphere_and_is_fixed_once_scans_exist(
     # the shell's points lie at zenith 90–180°: those beyond 110° (~66 %) fall off, counted
     assert got["height"] == 50
     assert 0.55 < float(got["off_grid_fraction"]) < 0.8  # type: ignore[arg-type]
-    assert got["off_grid_points"] == got["stats"]["ingest"]["off_grid"]["points"]
+    assert got["off_grid_points"] == got["stats"]["ingest"]["off_grid"]["off_grid"]
+    assert got["stats"]["ingest"]["off_grid"]["below"] == got["off_grid_points"]
+
+
+UTM = np.array([512_345.0, 6_543_210.0, 123.0])
+
+
+def _registered(scanner_frame: np.ndarray, shift: np.ndarray, yaw_deg: float) -> CloudScan:
+    """(N, 3) scanner-frame points turned by ``yaw_deg`` (and tilted 1°) and moved to ``shift``,
+    as a registered export holds them: no pose, an offset near the points."""
+    a, tilt = np.radians(yaw_deg), np.radians(1.0)
+    rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    rx = np.array([[1, 0, 0], [0, np.cos(tilt), -np.sin(tilt)], [0, np.sin(tilt), np.cos(tilt)]])
+    world = scanner_frame.astype(np.float64) @ (rz @ rx).T + shift
+    offset = np.round(world.mean(axis=0) / 1000) * 1000
+    return CloudScan(xyz=(world - offset).astype(np.float32), offset=offset, name="registered")
+
+
+@pytest.mark.slow
+def test_the_riegl_scan_in_utm_rotated_is_estimated_and_ready(
+    client: TestClient, curator: Account, tmp_path: Path
+) -> None:
+    from spherelabel.io import read_scan
+    from spherelabel.projection import GridParams
+    from spherelabel.projection import project as project_points
+    from tests.conftest import shared_file
+
+    riegl = read_scan(shared_file("tls/rtls_riegl_vz400i_single_scan.laz"))
+    keep = np.random.default_rng(0).choice(len(riegl), 250_000, replace=False)
+    local = riegl.scanner_xyz()[np.sort(keep)]
+    path = write_scan(_registered(local, UTM, yaw_deg=30.0), tmp_path / "riegl-utm.laz")
+    project = new_project(client, curator, grid={**TEST_GRID, "zenith_min_deg": 0.0})
+    r = post_file(client, curator, project["id"], path.name, path.read_bytes())
+    assert r.status_code == 201, r.text  # type: ignore[attr-defined]
+    (scan,) = r.json()  # type: ignore[attr-defined]
+    run_job(client, scan["ingest_job_id"])
+    got = detail(client, curator, scan["id"])
+    assert got["status"] == "ready", got["error"]
+    assert got["pose_provenance"] == "estimated" and got["pose_score"] is not None
+    position = np.asarray(got["scanner_position"])
+    assert np.linalg.norm(position - UTM) < 0.2, position - UTM
+    # as many pixels as the scan has seen from its own origin (not one pixel at ~6,500 km)
+    grid = GridParams.model_validate({**TEST_GRID, "zenith_min_deg": 0.0})
+    reference = int(np.count_nonzero(project_points(local, grid).winner >= 0))
+    assert got["stats"]["ingest"]["valid_pixels"] > 0.9 * reference
+
+
+@pytest.mark.slow
+def test_a_merged_plot_fails_with_the_hint_and_is_ready_once_its_position_is_given(
+    client: TestClient, curator: Account, tmp_path: Path
+) -> None:
+    from spherelabel.synthetic import SynthParams, generate_plot
+
+    coarse = SynthParams(step_v_deg=0.5, step_h_deg=0.45)
+    stations = np.array([[0.0, 0.0], [8.0, 4.0]])
+    scans = generate_plot("forest", 3, stations, coarse)
+    world = np.concatenate([s.world_xyz() for s in scans])
+    shift = UTM - world.mean(axis=0).round()
+    merged = CloudScan(xyz=(world + shift - UTM).astype(np.float32), offset=UTM, name="merged")
+    path = write_scan(merged, tmp_path / "merged.las")
+    project = new_project(client, curator)
+    r = post_file(client, curator, project["id"], path.name, path.read_bytes())
+    assert r.status_code == 201, r.text  # type: ignore[attr-defined]
+    (scan,) = r.json()  # type: ignore[attr-defined]
+    run_job(client, scan["ingest_job_id"])
+    failed = detail(client, curator, scan["id"])
+    assert failed["status"] == "failed" and failed["height"] is None
+    error = str(failed["error"])
+    assert "\n" not in error and error.startswith("merged.las: no scanner position found")
+    assert f"PATCH /api/v1/scans/{scan['id']}" in error
+    station = (scans[0].scanner_position + shift).tolist()
+    r = client.patch(
+        f"/api/v1/scans/{scan['id']}", json={"scanner_position": station}, headers=curator.headers
+    )
+    assert r.status_code == 200, r.text
+    run_job(client, r.json()["ingest_job_id"])
+    got = detail(client, curator, scan["id"])
+    assert got["status"] == "ready", got["error"]
+    assert got["pose_provenance"] == "given" and got["error"] is None
+    assert got["scanner_position"] == pytest.approx(station)
