@@ -17,12 +17,15 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from spherelabel.errors import SphereLabelError
 from spherelabel.io import FORMATS, ScanHead, detect_format, probe
+from spherelabel.scan import Scan as CloudScan
+from spherelabel.scanner_pose import resolve_scanner_pose
 
 from ..db import Job, JobType, LabelVersion, Project, Scan, ScanStatus, User
 from ..db.session import begin_write
@@ -106,6 +109,8 @@ def _probe(path: Path, shown: str, settings: Settings) -> tuple[str, list[ScanHe
 def _check_position(
     heads: list[ScanHead], position: Sequence[float] | None, shown: str
 ) -> list[float] | None:
+    """The given position as stored; refused for a multi-scan file, and when the header's
+    bounds show it far from the points (the core's rule, applied to the bounding box)."""
     if position is None:
         return None
     if len(heads) != 1:
@@ -113,6 +118,14 @@ def _check_position(
             f"{shown}: scanner_position applies to a file of one scan, this one holds "
             f"{len(heads)} (each has its pose in the file)"
         )
+    if heads[0].bounds is not None:
+        lo, hi = (np.asarray(b, dtype=np.float64) for b in heads[0].bounds)
+        corners = np.array([[(lo, hi)[k >> i & 1][i] for i in range(3)] for k in range(8)])
+        box = CloudScan(xyz=(corners - lo).astype(np.float32), offset=lo)
+        try:
+            resolve_scanner_pose(box, given=position)
+        except SphereLabelError as exc:
+            raise type(exc)(exc.problem, path=shown, hint=exc.hint) from None
     return [float(v) for v in position]
 
 

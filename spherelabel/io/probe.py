@@ -36,11 +36,14 @@ class ScanHead:
         points: the declared point count; None where the header does not say (text files).
         has_pose: the header shows a scanner pose (E57, PTX, NPZ); False where it shows none
             or cannot say (PLY and LAS keep theirs in comments and VLRs the full read parses).
+        bounds: ((3,), (3,)) lowest and highest world coordinates the header declares (LAS/LAZ),
+            else None.
     """
 
     name: str
     points: int | None
     has_pose: bool = False
+    bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
 
 def probe_scans(path: Path, fmt: str, *, columns: bool = False) -> list[ScanHead]:
@@ -52,7 +55,10 @@ def probe_scans(path: Path, fmt: str, *, columns: bool = False) -> list[ScanHead
     probe = _PROBES.get(fmt)
     heads = probe(path) if probe else [ScanHead(path.stem, None)]
     if len(heads) > 1:
-        return [ScanHead(f"{path.stem}/scan{i}", h.points, h.has_pose) for i, h in enumerate(heads)]
+        return [
+            ScanHead(f"{path.stem}/scan{i}", h.points, h.has_pose, h.bounds)
+            for i, h in enumerate(heads)
+        ]
     return heads
 
 
@@ -152,6 +158,10 @@ def _las(path: Path) -> list[ScanHead]:
             start = int(header.offset_to_point_data)
             record = int(header.point_format.size)
             compressed = bool(header.are_points_compressed)
+            bounds = (
+                tuple(float(v) for v in header.mins),
+                tuple(float(v) for v in header.maxs),
+            )
     except Exception as exc:  # laspy and lazrs raise their own types on damaged headers
         raise ScanReadError(f"damaged or truncated LAS/LAZ file: {exc}", path=path) from None
     if count == 0:
@@ -170,7 +180,7 @@ def _las(path: Path) -> list[ScanHead]:
                 path=path,
                 hint="the file is truncated",
             )
-    return [ScanHead(path.stem, count)]
+    return [ScanHead(path.stem, count, bounds=bounds)]
 
 
 # -- E57 -----------------------------------------------------------------------------------------

@@ -178,6 +178,13 @@ def test_scanner_position_is_checked_at_the_door(
         r = post_file(client, curator, project["id"], "p.ply", body, scanner_position=bad)
         assert r.status_code == 422, r.text  # type: ignore[attr-defined]
         assert "scanner_position" in r.json()["detail"]  # type: ignore[attr-defined]
+    utm = shell(200)
+    utm.offset = np.array([512_000.0, 6_543_000.0, 100.0])
+    las = write_scan(utm, tmp_path / "utm.las").read_bytes()
+    r = post_file(client, curator, project["id"], "utm.las", las, scanner_position="0,0,0")
+    assert r.status_code == 422, r.text  # type: ignore[attr-defined]
+    detail_text = r.json()["detail"]  # type: ignore[attr-defined]
+    assert detail_text.startswith("utm.las: the scanner position given is") and "km" in detail_text
     two = _two_scan_ptx()
     r = post_file(client, curator, project["id"], "two.ptx", two, scanner_position="0,0,0")
     assert r.status_code == 422 and "holds 2" in r.json()["detail"]  # type: ignore[attr-defined]
