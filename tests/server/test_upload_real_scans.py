@@ -379,3 +379,21 @@ def test_a_merged_plot_fails_with_the_hint_and_is_ready_once_its_position_is_giv
     assert got["status"] == "ready", got["error"]
     assert got["pose_provenance"] == "given" and got["error"] is None
     assert got["scanner_position"] == pytest.approx(station)
+
+
+def test_import_takes_a_scanner_position_too(
+    client: TestClient, curator: Account, settings: Settings
+) -> None:
+    assert settings.import_dir is not None
+    name = f"{unique('imp')}.ply"
+    write_scan(shell(300), settings.import_dir / name)
+    project = new_project(client, curator)
+    url = f"/api/v1/projects/{project['id']}/scans/import"
+    bad = client.post(url, json={"path": name, "scanner_position": [0, 0]}, headers=curator.headers)
+    assert bad.status_code == 422
+    r = client.post(
+        url, json={"path": name, "scanner_position": [0, 0, -0.5]}, headers=curator.headers
+    )
+    assert r.status_code == 201, r.text
+    (scan,) = r.json()
+    assert detail(client, curator, scan["id"])["given_position"] == [0.0, 0.0, -0.5]
