@@ -141,21 +141,14 @@ def _threads(n: int | None) -> None:
         torch.set_num_threads(n)
 
 
-def _schema_name(args: argparse.Namespace, samples: list[Any]) -> str:
-    if args.schema:
-        return str(args.schema)
-    found = {s.manifest.get("source", {}).get("schema") for s in samples} - {None}
-    if len(found) > 1:
-        raise ConfigError(f"the scans use several class schemas {sorted(found)}", hint="--schema")
-    from spherelabel.schemas import DEFAULT_SCHEMA
+def _schema(args: argparse.Namespace, samples: list[Any]) -> Any:
+    from spherelabel.schemas import scans_schema
 
-    return found.pop() if found else DEFAULT_SCHEMA
+    return scans_schema([s.manifest for s in samples], args.schema)
 
 
 def run_train(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
-
-    from spherelabel.schemas import load_schema
 
     from .dataset import load_samples, split_samples
     from .members import weights_note
@@ -185,7 +178,7 @@ def run_train(args: argparse.Namespace) -> int:
     samples = load_samples(
         args.data, masks_dir=args.masks, pseudo_dir=args.pseudo, require_labels=True
     )
-    schema = load_schema(_schema_name(args, samples))
+    schema = _schema(args, samples)
     train, val = split_samples(samples, args.val_split, seed=args.seed)
     print(
         f"train: {len(train)} scan(s), validation: {len(val)}, classes {schema.name}, "

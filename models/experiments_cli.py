@@ -214,15 +214,12 @@ def _validated(model: Any, **values: Any) -> Any:
 
 
 def _labelled(args: argparse.Namespace) -> tuple[list[Any], Any]:
-    from spherelabel.schemas import DEFAULT_SCHEMA, load_schema
+    from spherelabel.schemas import scans_schema
 
     from .dataset import load_samples
 
     samples = load_samples(args.data, require_labels=True)
-    found = {s.manifest.get("source", {}).get("schema") for s in samples} - {None}
-    if not args.schema and len(found) > 1:
-        raise ConfigError(f"the scans use several class schemas {sorted(found)}", hint="--schema")
-    return samples, load_schema(args.schema or (found.pop() if found else DEFAULT_SCHEMA))
+    return samples, scans_schema([s.manifest for s in samples], args.schema)
 
 
 def run_simulate(args: argparse.Namespace) -> int:

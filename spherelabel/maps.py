@@ -366,7 +366,10 @@ def _manifest(
             "schema": scan.schema,
             "offset": scan.offset.tolist(),
             "pose": scan.pose.tolist(),
+            "pose_provenance": scan.pose_provenance,
+            "pose_estimate": scan.pose_estimate,
         },
+        "off_grid": projection.off_grid_summary(),
         "software": {
             "spherelabel": __version__,
             "numpy": np.__version__,

@@ -11,6 +11,8 @@ Layout of one folder (one scan on one grid):
                       neighbor_count radius; NaN where invalid), reused by Stage 3; optional
     labels.png        (H, W) uint8 ground-truth class ids of the winning point; 0 = Void where no
                       point, 255 = not labelled (only when the scan has labels)
+    schema.json       the class schema the labels refer to, in full (also under the manifest's
+                      ``class_schema``), so training and evaluation need no ``--schema``
     correlation.json  Pearson correlation of the channels over valid pixels
     previews/         <stack>.png per stack, <channel>.png per map, density.png, labels.png
     manifest.json     every parameter that made the cube; written last
@@ -40,6 +42,7 @@ from .render import (
     render_stack,
     write_png,
 )
+from .schemas import ClassSchema
 from .stacks import resolve
 
 if TYPE_CHECKING:
@@ -48,6 +51,7 @@ if TYPE_CHECKING:
 MANIFEST = "manifest.json"
 ARRAYS = ("cube", "winner", "pixel", "density", "range")
 POINT_FEATURES = "point_features.npy"
+SCHEMA_FILE = "schema.json"
 POINT_FEATURE_COLUMNS = ("nx", "ny", "nz", "l1", "l2", "l3", "neighbor_count", "radius")
 
 
@@ -115,6 +119,7 @@ def save_projected(
     palette: np.ndarray | None = None,
     previews: bool = True,
     point_features: PointFeatures | None = None,
+    schema: ClassSchema | None = None,
 ) -> Path:
     """Write one projected scan into ``directory`` (created if needed); returns the folder.
 
@@ -125,6 +130,7 @@ def save_projected(
         palette: (256, 3) uint8 class colours for the labels preview (schema ``palette()``).
         previews: also write previews/*.png.
         point_features: the per-point features the cube was built from (point_features.npy).
+        schema: the class schema of the labels, stored in full (schema.json, ``class_schema``).
     """
     folder = Path(directory)
     folder.mkdir(parents=True, exist_ok=True)
@@ -160,6 +166,11 @@ def save_projected(
             raise ScanReadError(f"label mask must be {projection.winner.shape} uint8")
         write_png(folder / "labels.png", labels)
         files["labels.png"] = {"shape": list(labels.shape), "dtype": "uint8"}
+    extra: dict[str, Any] = {}
+    if schema is not None:
+        extra["class_schema"] = schema.model_dump(mode="json")
+        _save_json(folder / SCHEMA_FILE, extra["class_schema"])
+        files[SCHEMA_FILE] = {}
     corr = correlation(cube)
     _save_json(folder / "correlation.json", {"channels": cube.channels, "matrix": corr.tolist()})
     files["correlation.json"] = {}
@@ -168,6 +179,7 @@ def save_projected(
             folder / "previews", cube, projection, labels=labels, palette=palette
         )
         files.update({f"previews/{n}": {} for n in names})
+    cube.manifest.update(extra)
     _save_json(folder / MANIFEST, {**cube.manifest, "files": files})
     return folder
 

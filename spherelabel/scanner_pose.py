@@ -70,7 +70,8 @@ MIN_COVERAGE_SR = 0.5
 """A scan sees at least this solid angle (a 40° × 40° window); from far away a cloud is a dot."""
 MIN_POINTS = 2_000
 """Fewer points cannot tell a scanner position; the file's origin is then kept if it lies
-within the points' bounding box (a scanner-frame file), else the position must be given."""
+within NEAR_M (or twice the points' extent) of their bounding box, else it must be given."""
+NEAR_M = 10.0
 MAX_EVALUATIONS = 400
 HINT = "give the scanner position: --scanner-position X,Y,Z (API: scanner_position)"
 
@@ -369,10 +370,18 @@ def estimate_scanner_position(scan: Scan, *, seed: int = 0) -> PositionEstimate:
     return _finish(pts, centre, reference, started, evaluations, MIN_SHARPNESS)
 
 
-def _inside_box(scan: Scan, position: np.ndarray) -> bool:
+def _box_gap(scan: Scan, position: np.ndarray) -> tuple[float, float]:
+    """(distance from ``position`` to the points' bounding box, the box's diagonal), metres."""
     lo = scan.xyz.min(axis=0).astype(np.float64) + scan.offset
     hi = scan.xyz.max(axis=0).astype(np.float64) + scan.offset
-    return bool(np.all(position >= lo) and np.all(position <= hi))
+    gap = np.maximum(0.0, np.maximum(lo - position, position - hi))
+    return float(np.linalg.norm(gap)), float(np.linalg.norm(hi - lo))
+
+
+def _near_points(scan: Scan, position: np.ndarray) -> bool:
+    """A tiny cloud's origin is kept when it lies among or beside its points."""
+    gap, diagonal = _box_gap(scan, position)
+    return gap <= max(NEAR_M, 2 * diagonal)
 
 
 def _with_position(scan: Scan, position: np.ndarray, provenance: str) -> Scan:
@@ -412,10 +421,8 @@ def resolve_scanner_pose(scan: Scan, *, given: Sequence[float] | None = None) ->
     """
     if given is not None:
         position = parse_position(given)
-        lo = scan.xyz.min(axis=0).astype(np.float64) + scan.offset
-        hi = scan.xyz.max(axis=0).astype(np.float64) + scan.offset
-        gap = float(np.linalg.norm(np.maximum(0, np.maximum(lo - position, position - hi))))
-        if gap > max(1000.0, 10 * float(np.linalg.norm(hi - lo))):
+        gap, diagonal = _box_gap(scan, position)
+        if gap > max(1000.0, 10 * diagonal):
             raise ScannerPoseError(
                 f"the scanner position given is {gap / 1000:,.1f} km from the points",
                 path=scan.source or None,
@@ -426,7 +433,7 @@ def resolve_scanner_pose(scan: Scan, *, given: Sequence[float] | None = None) ->
         return scan
     origin = scan.scanner_position
     if len(scan) < MIN_POINTS:
-        if _inside_box(scan, origin):
+        if _near_points(scan, origin):
             return replace(scan, pose_provenance="file")
         raise ScannerPoseError(_too_few(scan), path=scan.source or None, hint=HINT)
     if check_position(scan, origin).convincing:

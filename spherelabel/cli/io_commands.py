@@ -8,24 +8,29 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from .scan_options import add_grid_options, add_read_options, grid_for, read_resolved
+
 DEFAULT_LAZ = Path("../shared/data/tls/rtls_riegl_vz400i_single_scan.laz")
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "info",
-        help="show what a scan file holds: points, fields, extent, pose, the default grid",
+        help="show what a scan file holds: points, fields, extent, pose, the grid",
         description=(
-            "Read a scan file and print, per scan: point count, fields, bounding box, range and "
-            "zenith statistics in the scanner frame, the pose, and the grid the default spherical "
-            "projection would give (0.25°, zenith 45–180°). Bad input exits 2."
+            "Read a scan file and print, per scan: point count, fields, labels, bounding box, "
+            "the scanner pose and where it came from (the file, --scanner-position, or "
+            "estimated from the points of a registered scan), range and zenith statistics in "
+            "the scanner frame, and the grid `spherelabel project` would use with the same "
+            "options (default 0.25°, zenith range auto from the scan). Bad input, or a cloud "
+            "with no convincing scanner position (a merged plot), exits 2."
         ),
     )
     p.add_argument(
         "file", type=Path, help="scan file (PLY, LAS/LAZ, E57, PTX, txt, bin, NPZ, xyz/csv)"
     )
-    p.add_argument("--format", dest="fmt", metavar="F", help="format name instead of detecting it")
-    p.add_argument("--schema", metavar="S", help="class schema of the labels (name or file)")
+    add_read_options(p)
+    add_grid_options(p)
     p.add_argument("--json", action="store_true", help="print machine-readable JSON instead")
     p.set_defaults(func=run_info)
 
@@ -58,11 +63,23 @@ def _fmt_stats(stats: dict[str, float], unit: str) -> str:
 
 
 def _pose_lines(info: dict[str, Any]) -> list[str]:
+    where = {
+        "file": "from the file",
+        "given": "given (--scanner-position)",
+        "estimated": "estimated from the points",
+    }.get(info.get("pose_provenance") or "", "not settled")
+    est = info.get("pose_estimate")
+    if est:
+        where += (
+            f" in {est['seconds']:.2f} s: score {est['score']:.3f} (dispersion "
+            f"{est['dispersion']:.3f}, hidden {100 * est['hidden']:.1f}%, sharpness "
+            f"{est['sharpness']:.3f})"
+        )
     if info["pose_is_identity"]:
-        return ["identity (scanner at the world origin, axes as the file's)"]
+        return [f"identity (scanner at the world origin, axes as the file's), {where}"]
     t = info["scanner_position"]
     rows = [" ".join(f"{v:9.5f}" for v in row[:3]) for row in info["pose"][:3]]
-    return [f"scanner at ({t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}); rotation rows:"] + [
+    return [f"scanner at ({t[0]:.3f}, {t[1]:.3f}, {t[2]:.3f}), {where}; rotation rows:"] + [
         f"  {r}" for r in rows
     ]
 
@@ -105,6 +122,13 @@ def format_info(info: dict[str, Any], index: int, count: int) -> str:
         f"zenith {g['zenith_min_deg']:g}–{g['zenith_max_deg']:g}° -> {h} × {w} "
         f"({g['pixels']:,} pixels); {100 * g['fraction_inside']:.1f}% of points inside",
     )
+    if g.get("off_grid"):
+        row(
+            "off grid",
+            f"{g['off_grid']:,} points ({100 * g['off_grid'] / max(info['points'], 1):.1f} %) "
+            f"outside the zenith range: {g['above']:,} above, {g['below']:,} below "
+            "(widen with --zenith auto|full|MIN,MAX)",
+        )
     if info["crs"]:
         row("crs", info["crs"][:100])
     for note in info["notes"]:
@@ -113,12 +137,14 @@ def format_info(info: dict[str, Any], index: int, count: int) -> str:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    from ..io import detect_format, read_scans
+    from ..io import detect_format
     from ..io.summary import summarize
+    from ..schemas import load_schema
 
-    scans = read_scans(args.file, fmt=args.fmt, schema=args.schema)
+    schema = load_schema(args.schema) if args.schema else None
+    scans = read_resolved(args)
     fmt = args.fmt or detect_format(args.file)
-    infos = [summarize(scan) for scan in scans]
+    infos = [summarize(scan, grid_for(scan, args), schema=schema) for scan in scans]
     if args.json:
         json.dump({"file": str(args.file), "format": fmt, "scans": infos}, sys.stdout, indent=2)
         sys.stdout.write("\n")

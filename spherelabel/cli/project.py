@@ -12,9 +12,7 @@ from typing import Any
 from ..errors import ConfigError, ScanReadError
 from ..progress import ProgressFn, cli_bar, scaled
 from ..stacks import ALL_STACKS, Stack, resolve_all, valid_codes
-
-MAX_PIXELS = 25_000_000
-"""Refuse grids above this (a 0.05° grid over 135° x 360° is 19.4 M pixels)."""
+from .scan_options import add_grid_options, add_read_options, grid_for, pose_line, read_resolved
 
 
 def register(subparsers: Any) -> None:
@@ -22,16 +20,19 @@ def register(subparsers: Any) -> None:
         "project",
         help="project a scan onto the spherical grid and write its feature cube",
         description=(
-            "Read a scan, project it onto an equirectangular grid in the scanner frame, compute "
-            "per-point features and write cube.npy, manifest.json, index maps, labels.png and "
-            "PNG previews into --out (one sub-folder per scan when the file holds several)."
+            "Read a scan, settle where the scanner stood (the file's pose, --scanner-position, "
+            "or estimated from the points of a registered scan), project it onto an "
+            "equirectangular grid in the scanner frame, compute per-point features and write "
+            "cube.npy, manifest.json, index maps, labels.png, schema.json and PNG previews into "
+            "--out (one sub-folder per scan when the file holds several). A merged plot is "
+            "projected as a pseudo scan from --scanner-position; points hidden from there stay "
+            "in the index maps for back-projection. Points off the grid's zenith range are "
+            "counted and reported."
         ),
     )
     p.add_argument("file", type=Path, help="scan file (PLY, LAS/LAZ, E57, PTX, txt, NPZ)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument(
-        "--step", type=float, default=0.25, metavar="DEG", help="angular step (default 0.25)"
-    )
+    add_grid_options(p)
     p.add_argument(
         "--stack",
         action="extend",
@@ -44,25 +45,12 @@ def register(subparsers: Any) -> None:
         "--radius", type=float, metavar="R", help="neighbourhood radius in m (0.06)"
     )
     radius.add_argument("--adaptive", action="store_true", help="adaptive radius (k-NN distance)")
-    p.add_argument("--schema", metavar="S", help="class schema of the labels (name or file)")
+    add_read_options(p)
     p.add_argument(
         "--mean", action="store_true", help="per-pixel mean instead of the nearest point"
     )
     p.add_argument("--no-previews", action="store_true", help="skip previews/*.png")
     p.set_defaults(func=run)
-
-
-def _grid(step: float) -> Any:
-    from ..projection import GridParams
-
-    cols = 360.0 / step if step > 0 else 0.0
-    if not 0 < step <= 90 or abs(cols - round(cols)) > 1e-6:
-        raise ConfigError(f"--step {step:g} must be in (0, 90] degrees and divide 360 (e.g. 0.25)")
-    grid = GridParams.parse({"step_v_deg": step, "step_h_deg": step}, source="--step")
-    h, w = grid.shape
-    if h * w > MAX_PIXELS:
-        raise ConfigError(f"--step {step} gives a {h} x {w} grid", hint="use a coarser step")
-    return grid
 
 
 def _feature_params(args: argparse.Namespace) -> Any:
@@ -98,18 +86,19 @@ def _folder_names(names: list[str]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import read_scans
     from ..maps import MapParams
+    from ..schemas import load_schema
 
     stacks = resolve_all(args.stack or list(ALL_STACKS))
-    grid = _grid(args.step)
     fparams = _feature_params(args)
     mparams = MapParams(aggregate="mean" if args.mean else "winner")
     if not args.file.is_file():
         raise ScanReadError("no such file", path=args.file)
     with cli_bar(f"project {args.file.name}", enabled=sys.stderr.isatty()) as bar:
         bar(0.0, "reading")
-        scans = read_scans(args.file, schema=args.schema)
+        scans = read_resolved(args)
+        schema = load_schema(args.schema) if args.schema else None
+        grids = [grid_for(scan, args) for scan in scans]
         checksum = _sha256(args.file)
         if not scans:
             raise ScanReadError("the file holds no scan", path=args.file)
@@ -118,8 +107,8 @@ def run(args: argparse.Namespace) -> int:
             out = args.out / names[k] if len(scans) > 1 else args.out
             share = scaled(bar, 0.05 + 0.95 * k / len(scans), 0.05 + 0.95 * (k + 1) / len(scans))
             summary = project_one(
-                scan, out, grid=grid, fparams=fparams, mparams=mparams, stacks=stacks,
-                checksum=checksum, schema=args.schema, previews=not args.no_previews,
+                scan, out, grid=grids[k], fparams=fparams, mparams=mparams, stacks=stacks,
+                checksum=checksum, schema=schema, previews=not args.no_previews,
                 progress=share,
             )  # fmt: skip
             print(summary)
@@ -135,16 +124,17 @@ def project_one(
     mparams: Any,
     stacks: list[Stack],
     checksum: str | None,
-    schema: str | None,
+    schema: str | Any | None,
     previews: bool,
     progress: ProgressFn,
 ) -> str:
-    """Project, featurise, build and save one scan; returns a one-line summary."""
+    """Project, featurise, build and save one scan; returns its summary (a line, then the
+    scanner's and, when points fell off the zenith range, that account)."""
     from ..features import compute_features
     from ..maps import build_cube, label_mask
     from ..projected import save_projected
     from ..projection import project
-    from ..schemas import DEFAULT_SCHEMA, load_schema
+    from ..schemas import DEFAULT_SCHEMA, ClassSchema, load_schema
 
     progress(0.0, "projection")
     xyz = scan.scanner_xyz()
@@ -153,7 +143,8 @@ def project_one(
         raise ScanReadError(
             f"scan {scan.name!r}: no point falls on the grid (empty grid)",
             path=scan.source,
-            hint=f"the grid covers zenith {grid.zenith_min_deg}-{grid.zenith_max_deg} deg",
+            hint=f"the grid covers zenith {grid.zenith_min_deg:g}-{grid.zenith_max_deg:g} deg; "
+            "widen it with --zenith auto|full|MIN,MAX",
         )
     progress(0.1, "features")
     features = compute_features(xyz, fparams, progress=scaled(progress, 0.1, 0.7))
@@ -163,15 +154,26 @@ def project_one(
         feature_params=fparams, source_sha256=checksum, progress=scaled(progress, 0.7, 0.8),
     )  # fmt: skip
     progress(0.8, "writing")
-    labels = palette = None
+    labels = palette = classes = None
     if scan.labels is not None:
         labels = label_mask(projection, scan.labels)
-        palette = load_schema(schema or scan.schema or DEFAULT_SCHEMA).palette()
+        if isinstance(schema, ClassSchema):
+            classes = schema
+        else:
+            classes = load_schema(schema or scan.schema or DEFAULT_SCHEMA)
+        palette = classes.palette()
     save_projected(
         out, cube, projection, labels=labels, palette=palette, previews=previews,
-        point_features=features,
+        point_features=features, schema=classes,
     )  # fmt: skip
     progress(1.0, "done")
     h, w = grid.shape
     valid = cube.manifest["valid_pixels"]
-    return f"{out}: {len(cube.channels)} channels, {h} x {w} grid, {valid} pixels with points"
+    lines = [
+        f"{out}: {len(cube.channels)} channels, {h} x {w} grid "
+        f"(zenith {grid.zenith_min_deg:g}-{grid.zenith_max_deg:g}°), {valid} pixels with points",
+        f"  {pose_line(scan)}",
+    ]
+    if (off := projection.off_grid_line()) is not None:
+        lines.append(f"  {off}")
+    return "\n".join(lines)

@@ -4,7 +4,10 @@ Reading keeps the header's scales and offsets (coordinates are computed in float
 integer records; the header offset is the origin hint when no pose is known), intensity,
 colours, return_number/number_of_returns, gps_time, every extra-bytes dimension, and the CRS
 (WKT VLR, or ``EPSG:n`` from the GeoTIFF keys). Classification becomes the labels, except in a
-foreign file where it is 0 everywhere (ASPRS "never classified"): then there are no labels.
+foreign file where it is 0 everywhere (ASPRS "never classified"): then there are no labels,
+unless asked (``labels="classification"``). ``labels=`` may name an extra-bytes dimension
+instead, or ``"none"``. A foreign file's codes (ASPRS 2 ground, 5 high vegetation, 6 building…)
+are mapped through the label map or the schema's ``source_map`` (``raw.file_labels``).
 
 Writing uses LAS 1.4 point format 6 (7 with colours), whose 8-bit classification holds every
 schema id and 255 (not labelled). Coordinates are stored at 1 mm (``LAS_SCALE_M``) relative to
@@ -28,7 +31,7 @@ from ..errors import ScanReadError, SphereLabelError
 from ..scan import Scan
 from ..schemas import load_schema
 from .options import ReadOptions, WriteOptions
-from .raw import RawScan, labels_from_ids, to_rgb8
+from .raw import RawScan, file_labels, label_field, to_rgb8
 
 LAS_SCALE_M = 0.001
 VLR_USER_ID = "SphereLabel"
@@ -115,20 +118,24 @@ def read(path: Path, opts: ReadOptions) -> list[RawScan]:
     if {"red", "green", "blue"} <= dims:
         raw.rgb = to_rgb8(np.asarray(las.red), np.asarray(las.green), np.asarray(las.blue))
 
-    classification = np.asarray(las.classification)
-    has_labels = ours.get("labels", True) if ours else bool(classification.any())
-    if has_labels:
-        name = ours.get("schema") if ours else None
-        schema = opts.schema or (load_schema(name) if name else None)
-        raw.labels = labels_from_ids(classification, schema, path=path)
-        raw.schema = schema.name if schema else None
-    elif not ours:
-        raw.notes.append("classification is 0 everywhere (never classified): no labels")
+    asked = None if opts.labels is None else label_field(["classification", *extra], opts, path)
+    if asked is not None and asked != "classification":
+        raw.labels, raw.schema = file_labels(np.asarray(las[asked]), opts, path=path)
+    elif opts.labels is None or asked == "classification":
+        classification = np.asarray(las.classification)
+        has_labels = ours.get("labels", True) if ours else bool(classification.any())
+        if has_labels or asked:
+            stored = ours.get("schema") if ours else None
+            raw.labels, raw.schema = file_labels(
+                classification, opts, own=ours is not None, stored_schema=stored, path=path
+            )
+        elif not ours:
+            raw.notes.append("classification is 0 everywhere (never classified): no labels")
     for name in _STANDARD_FIELDS:
         if name in dims and (values := np.asarray(las[name])).any():
             raw.fields[name] = values
     for name in extra:
-        if name != EXACT_INTENSITY:
+        if name not in (EXACT_INTENSITY, asked):
             raw.fields[name] = np.asarray(las[name])
     return [raw]
 

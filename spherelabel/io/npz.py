@@ -21,7 +21,7 @@ from ..errors import ScanReadError
 from ..scan import Scan
 from ..schemas import load_schema
 from .options import ReadOptions, WriteOptions
-from .raw import RawScan, check_count, labels_from_ids
+from .raw import RawScan, check_count, file_labels, label_field
 
 FIELD_PREFIX = "field_"
 _KNOWN = {"xyz", "offset", "pose", "intensity", "rgb", "labels", "schema", "crs", "name"}
@@ -67,13 +67,27 @@ def read(path: Path, opts: ReadOptions) -> list[RawScan]:
         raw.intensity = arrays["intensity"].astype(np.float32).reshape(-1)
     if "rgb" in arrays:
         raw.rgb = arrays["rgb"].astype(np.uint8).reshape(-1, 3)
-    if "labels" in arrays:
-        check_count(arrays["labels"], n, what="'labels'", path=path)
+    per_point = ["labels"] if "labels" in arrays else []
+    per_point += [k for k in arrays if k.startswith(FIELD_PREFIX)]
+    label_key = (
+        ("labels" if "labels" in arrays else None)
+        if opts.labels is None
+        else label_field([k.removeprefix(FIELD_PREFIX) for k in per_point], opts, path)
+    )
+    if label_key is not None:
+        label_key = label_key if label_key == "labels" else FIELD_PREFIX + label_key
+        check_count(arrays[label_key], n, what=f"'{label_key}'", path=path)
         name = _text(arrays, "schema")
-        schema = opts.schema or (load_schema(name) if name else None)
-        raw.labels = labels_from_ids(arrays["labels"], schema, path=path)
-        raw.schema = schema.name if schema else None
+        raw.labels, raw.schema = file_labels(
+            arrays[label_key], opts, own=name is not None, stored_schema=name, path=path
+        )
     for key, arr in arrays.items():
+        if (
+            key.startswith(FIELD_PREFIX)
+            and raw.labels is not None
+            and key == f"{FIELD_PREFIX}{opts.labels}"
+        ):
+            continue
         if key.startswith(FIELD_PREFIX):
             raw.fields[key.removeprefix(FIELD_PREFIX)] = arr
         elif key not in _KNOWN:

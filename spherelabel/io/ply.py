@@ -24,7 +24,7 @@ from ..errors import ScanReadError
 from ..scan import Scan
 from ..schemas import load_schema
 from .options import ReadOptions, WriteOptions
-from .raw import INTENSITY_NAMES, LABEL_NAMES, RGB_NAMES, RawScan, labels_from_ids, to_rgb8
+from .raw import INTENSITY_NAMES, RGB_NAMES, RawScan, file_labels, label_field, to_rgb8
 from .text import parse_numbers
 
 FLOAT32_SAFE_M = 1000.0
@@ -154,12 +154,11 @@ def read(path: Path, opts: ReadOptions) -> list[RawScan]:
             if meta.get("rgb") != "class_palette":
                 raw.rgb = to_rgb8(*(data[c] for c in cols))
             break
-    if (key := _find(names, LABEL_NAMES)) is not None:
-        schema = opts.schema
-        if schema is None and "schema" in meta:
-            schema = load_schema(meta["schema"])
-        raw.labels = labels_from_ids(data[key], schema, path=path)
-        raw.schema = schema.name if schema else None
+    if (key := label_field(list(data), opts, path)) is not None:
+        own = "written by SphereLabel" in comments
+        raw.labels, raw.schema = file_labels(
+            data[key], opts, own=own, stored_schema=meta.get("schema"), path=path
+        )
         used.add(key)
     raw.fields = {name: np.array(values) for name, values in data.items() if name not in used}
     return [raw]

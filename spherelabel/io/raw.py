@@ -17,7 +17,8 @@ import numpy as np
 
 from ..errors import LabelError, ScanReadError
 from ..scan import UNLABELLED, ReadReport, Scan
-from ..schemas import ClassSchema
+from ..schemas import ClassSchema, apply_label_map, load_schema, unknown_ids_error
+from .options import LABELS_NONE, ReadOptions
 
 FAR_FROM_POINTS_M = 10_000.0
 """An origin candidate this far from the points' mean cannot be their scanner (precision guard)."""
@@ -189,6 +190,24 @@ def check_count(values: np.ndarray, n_points: int, *, what: str, path: Path) -> 
         )
 
 
+def label_field(names: list[str], opts: ReadOptions, path: Path) -> str | None:
+    """The name among ``names`` (a file's per-point properties) that holds the labels:
+    ``opts.labels`` if set ("none": None; a name the file lacks: ScanReadError), else the first
+    of LABEL_NAMES (case-insensitive)."""
+    lowered = {n.lower(): n for n in names}
+    if opts.labels is None:
+        return next((lowered[c] for c in LABEL_NAMES if c in lowered), None)
+    if opts.labels.lower() == LABELS_NONE:
+        return None
+    if opts.labels.lower() not in lowered:
+        raise ScanReadError(
+            f"no per-point {opts.labels!r} to read labels from (the file has {', '.join(names)})",
+            path=path,
+            hint="name one of those with --labels, or --labels none",
+        )
+    return lowered[opts.labels.lower()]
+
+
 def labels_from_ids(values: np.ndarray, schema: ClassSchema | None, *, path: Path) -> np.ndarray:
     """(N,) uint8 schema ids from a file's label column that already holds schema ids.
 
@@ -200,27 +219,67 @@ def labels_from_ids(values: np.ndarray, schema: ClassSchema | None, *, path: Pat
         if schema is not None:
             _check_present(ids, schema, path)
         return ids
-    if arr.dtype.kind == "f":
-        if not np.isfinite(arr).all() or not np.array_equal(arr, np.round(arr)):
-            raise LabelError("label values are not whole numbers", path=path)
-    elif arr.dtype.kind not in "iub":
-        raise LabelError(f"label values have type {arr.dtype}, not integers", path=path)
-    if arr.size and (arr.min() < 0 or arr.max() > UNLABELLED):
-        raise LabelError(
-            f"label ids range {arr.min():g}..{arr.max():g}, outside 0..255",
-            path=path,
-            hint="label ids are class ids of a schema (255 = not labelled)",
-        )
-    ids = arr.astype(np.uint8)
+    whole = _whole(arr, path)
+    if whole.size and (whole.min() < 0 or whole.max() > UNLABELLED):
+        outside = (whole < 0) | (whole > UNLABELLED)
+        shown, counts = np.unique(whole[outside], return_counts=True)
+        raise unknown_ids_error(shown, counts, "0..255", path=path)
+    ids = whole.astype(np.uint8)
     if schema is not None:
         _check_present(ids, schema, path)
     return ids
 
 
 def _check_present(ids: np.ndarray, schema: ClassSchema, path: Path) -> None:
-    """schema.check_labels on the ids present in (N,) uint8 ``ids`` (a bincount, not a sort)."""
-    present = np.flatnonzero(np.bincount(ids, minlength=256))
-    schema.check_labels(present, path=path)
+    """schema.check_counts on the ids present in (N,) uint8 ``ids`` (a bincount, not a sort)."""
+    counts = np.bincount(ids, minlength=256)
+    present = np.flatnonzero(counts)
+    schema.check_counts(present, counts[present], path=path)
+
+
+def _whole(values: np.ndarray, path: Path) -> np.ndarray:
+    """(N,) int64 of a label column; LabelError unless whole, finite, non-negative numbers."""
+    arr = np.asarray(values)
+    if arr.dtype.kind == "f":
+        if not np.isfinite(arr).all() or not np.array_equal(arr, np.round(arr)):
+            raise LabelError("label values are not whole numbers", path=path)
+    elif arr.dtype.kind not in "iub":
+        raise LabelError(f"label values have type {arr.dtype}, not integers", path=path)
+    return arr.astype(np.int64)
+
+
+def file_labels(
+    values: np.ndarray,
+    opts: ReadOptions,
+    *,
+    own: bool = False,
+    stored_schema: str | None = None,
+    path: Path,
+) -> tuple[np.ndarray, str | None]:
+    """(N,) uint8 schema ids and the schema's name, from a PLY/LAS/NPZ/text label column.
+
+    - ``opts.label_map`` (``--label-map``): every id is mapped through it;
+    - a file SphereLabel wrote (``own``; ``stored_schema`` the schema it names) holds schema
+      ids already;
+    - else a schema with a ``source_map`` maps the file's ids through it;
+    - else the ids are taken as they are (0..255) and checked against the schema, if any.
+    An id that the map lacks, or that the schema lacks, is one LabelError naming the first
+    such ids and how many points hold them.
+    """
+    schema = opts.schema
+    if own and opts.label_map is None:
+        schema = schema or (load_schema(stored_schema) if stored_schema else None)
+        return labels_from_ids(values, schema, path=path), schema.name if schema else None
+    mapping = opts.label_map
+    what = "the label map"
+    if mapping is None and schema is not None and schema.source_map:
+        mapping, what = schema.source_map, f"the source_map of schema {schema.name!r}"
+    if mapping is None:
+        return labels_from_ids(values, schema, path=path), schema.name if schema else None
+    ids = apply_label_map(_whole(values, path), mapping, what=what, path=path)
+    if schema is not None:
+        _check_present(ids, schema, path)
+    return ids, schema.name if schema else None
 
 
 def labels_from_source(

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import FileTooLargeError, ScanReadError, SphereLabelError, UnknownFormatError
 from ..scan import Scan
-from ..schemas import ClassSchema, load_schema
+from ..schemas import ClassSchema, load_label_map, load_schema
 from .atomic import atomic_output
 from .options import ReadOptions, WriteOptions
 from .raw import finish
@@ -123,6 +123,8 @@ def read_scans(
     max_bytes: int | None = None,
     columns: dict[str, int | str] | None = None,
     pose: np.ndarray | None = None,
+    label_map: dict[int, int] | str | Path | None = None,
+    labels: str | None = None,
 ) -> list[Scan]:
     """Every scan in ``path`` (multi-scan formats: E57, PTX), in file order.
 
@@ -133,6 +135,10 @@ def read_scans(
         max_bytes: refuse larger files (FileTooLargeError).
         columns: role -> column (index or header name); implies delimited text.
         pose: (4, 4) scanner-to-world overriding the file's pose (single-scan files only).
+        label_map: the file's own label id -> schema id (a dict, or a TOML/CSV file for
+            ``schemas.load_label_map``); wins over the schema's ``source_map``.
+        labels: the property holding the labels (``classification``, ``label``, a field
+            name; ``"none"``: read no labels); None: the format's usual names.
     """
     path = Path(path)
     _check_file(path, max_bytes)
@@ -141,7 +147,10 @@ def read_scans(
         if fmt:
             raise ScanReadError(f"columns= applies to delimited text, not {spec.name}", path=path)
         spec = FORMATS["text"]  # a column mapping says how to read any .txt
-    opts = ReadOptions(schema=_schema(schema), columns=columns)
+    resolved = _schema(schema)
+    if label_map is not None and not isinstance(label_map, dict):
+        label_map = load_label_map(label_map, resolved)
+    opts = ReadOptions(schema=resolved, columns=columns, label_map=label_map, labels=labels)
     module = importlib.import_module(f"{__package__}.{spec.module}")
     try:
         raws = module.read(path, opts)
@@ -172,11 +181,14 @@ def read_scan(
     max_bytes: int | None = None,
     columns: dict[str, int | str] | None = None,
     pose: np.ndarray | None = None,
+    label_map: dict[int, int] | str | Path | None = None,
+    labels: str | None = None,
 ) -> Scan:
     """The one scan in ``path``; a multi-scan file raises ScanReadError (use read_scans)."""
     scans = read_scans(
-        path, fmt=fmt, schema=schema, max_bytes=max_bytes, columns=columns, pose=pose
-    )
+        path, fmt=fmt, schema=schema, max_bytes=max_bytes, columns=columns, pose=pose,
+        label_map=label_map, labels=labels,
+    )  # fmt: skip
     if len(scans) != 1:
         raise ScanReadError(
             f"the file holds {len(scans)} scans, one was expected", path=path, hint="use read_scans"

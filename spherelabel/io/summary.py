@@ -8,7 +8,7 @@ import numpy as np
 
 from ..projection import GridParams
 from ..scan import UNLABELLED, Scan
-from ..schemas import load_schema
+from ..schemas import ClassSchema, load_schema
 
 
 def _stats(values: np.ndarray) -> dict[str, float]:
@@ -24,11 +24,13 @@ def _stats(values: np.ndarray) -> dict[str, float]:
     }
 
 
-def _label_counts(scan: Scan) -> dict[str, Any] | None:
+def _label_counts(scan: Scan, schema: ClassSchema | None) -> dict[str, Any] | None:
     if scan.labels is None:
         return None
     counts = np.bincount(scan.labels, minlength=256)
-    names = load_schema(scan.schema).names if scan.schema else []
+    if schema is None and scan.schema:
+        schema = load_schema(scan.schema)
+    names = schema.names if schema else []
     classes = {
         (names[i] if i < len(names) else str(i)): int(counts[i])
         for i in np.flatnonzero(counts)
@@ -50,8 +52,14 @@ def field_types(scan: Scan) -> dict[str, str]:
     return out
 
 
-def summarize(scan: Scan, grid: GridParams | None = None) -> dict[str, Any]:
-    """A JSON-ready description of ``scan`` and of the grid ``grid`` (default: the paper's)."""
+def summarize(
+    scan: Scan, grid: GridParams | None = None, *, schema: ClassSchema | None = None
+) -> dict[str, Any]:
+    """A JSON-ready description of ``scan`` and of the grid ``grid`` (default: the paper's).
+
+    ``schema``: the loaded class schema of the labels (else the built-in one ``scan.schema``
+    names).
+    """
     grid = grid or GridParams.model_validate({})
     local = scan.scanner_xyz().astype(np.float64)
     rng = np.sqrt(np.einsum("ij,ij->i", local, local))
@@ -59,6 +67,8 @@ def summarize(scan: Scan, grid: GridParams | None = None) -> dict[str, Any]:
     if grid.inverted:
         zenith = 180.0 - zenith
     inside = (zenith >= grid.zenith_min_deg) & (zenith <= grid.zenith_max_deg)
+    above = int(np.count_nonzero(zenith < grid.zenith_min_deg))
+    below = int(np.count_nonzero(zenith > grid.zenith_max_deg))
     lo = scan.xyz.min(axis=0).astype(np.float64) + scan.offset
     hi = scan.xyz.max(axis=0).astype(np.float64) + scan.offset
     h, w = grid.shape
@@ -70,12 +80,14 @@ def summarize(scan: Scan, grid: GridParams | None = None) -> dict[str, Any]:
         "dropped_non_finite": scan.report.dropped_non_finite,
         "notes": list(scan.report.notes),
         "fields": field_types(scan),
-        "labels": _label_counts(scan),
+        "labels": _label_counts(scan, schema),
         "bbox_min": lo.tolist(),
         "bbox_max": hi.tolist(),
         "offset": scan.offset.tolist(),
         "pose": scan.pose.tolist(),
         "pose_is_identity": bool(np.array_equal(scan.pose, np.eye(4))),
+        "pose_provenance": scan.pose_provenance,
+        "pose_estimate": scan.pose_estimate,
         "scanner_position": scan.scanner_position.tolist(),
         "range_m": _stats(rng),
         "zenith_deg": _stats(zenith),
@@ -89,5 +101,8 @@ def summarize(scan: Scan, grid: GridParams | None = None) -> dict[str, Any]:
             "pixels": h * w,
             "points_inside": int(inside.sum()),
             "fraction_inside": float(inside.mean()) if len(scan) else 0.0,
+            "off_grid": above + below,
+            "above": above,
+            "below": below,
         },
     }

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ScanReadError
-from .options import ReadOptions
-from .raw import INTENSITY_NAMES, LABEL_NAMES, RawScan, labels_from_ids, to_rgb8
+from .options import LABELS_NONE, ReadOptions
+from .raw import INTENSITY_NAMES, LABEL_NAMES, RawScan, file_labels, to_rgb8
 
 DEFAULT_LAYOUTS: dict[int, dict[str, int]] = {
     3: {"x": 0, "y": 1, "z": 2},
@@ -163,9 +163,8 @@ def read(path: Path, opts: ReadOptions) -> list[RawScan]:
         raw.intensity = table[:, roles["intensity"]].astype(np.float32)
     if all(c in roles for c in "rgb"):
         raw.rgb = to_rgb8(table[:, roles["r"]], table[:, roles["g"]], table[:, roles["b"]])
-    if "label" in roles:
-        raw.labels = labels_from_ids(table[:, roles["label"]], opts.schema, path=path)
-        raw.schema = opts.schema.name if opts.schema else None
+    if "label" in roles and (opts.labels or "").lower() != LABELS_NONE:
+        raw.labels, raw.schema = file_labels(table[:, roles["label"]], opts, path=path)
     taken = {"x", "y", "z", "intensity", "r", "g", "b", "label"}
     raw.fields = {role: table[:, i].copy() for role, i in roles.items() if role not in taken}
     return [raw]

@@ -27,7 +27,7 @@ def labelled_scan(n: int = 1000) -> Scan:
 
 def test_text_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write_scan(labelled_scan(), tmp_path / "s.ply")
-    assert main(["info", str(path)]) == 0
+    assert main(["info", str(path), "--zenith", "paper"]) == 0
     out = capsys.readouterr().out
     assert "format ply" in out and "1,000" in out
     assert "540 × 1440" in out
@@ -38,7 +38,7 @@ def test_text_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
 
 def test_json_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write_scan(labelled_scan(), tmp_path / "s.laz")
-    assert main(["info", str(path), "--json"]) == 0
+    assert main(["info", str(path), "--json", "--zenith", "paper"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["format"] == "las"
     (scan,) = info["scans"]

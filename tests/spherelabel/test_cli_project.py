@@ -21,7 +21,7 @@ from tests.conftest import shared_file
 from tests.spherelabel.test_maps import ray_cast_scene
 
 FILES = ["cube.npy", "manifest.json", "winner.npy", "pixel.npy", "density.npy", "range.npy"]
-FAST = ["--step", "2", "--radius", "0.4"]
+FAST = ["--step", "2", "--zenith", "paper", "--radius", "0.4"]
 
 
 @pytest.fixture(scope="module")
@@ -143,8 +143,10 @@ def test_unreadable_files_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[s
 def test_empty_grid_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     sky = np.array([[0.1, 0.0, 5.0], [0.0, 0.2, 6.0], [-0.1, 0.1, 4.0]], np.float32)  # zenith < 45°
     path = write_scan(Scan(xyz=sky, name="sky"), tmp_path / "sky.npz")
-    err = _fails(["project", str(path), "--out", str(tmp_path / "o"), "--step", "5"], capsys)
-    assert "empty grid" in err
+    out = str(tmp_path / "o")
+    grid = ["--step", "5", "--zenith", "paper", "--scanner-position", "0,0,0"]
+    err = _fails(["project", str(path), "--out", out, *grid], capsys)
+    assert "empty grid" in err and "--zenith" in err
 
 
 def test_bad_radius_exits_2(
@@ -169,7 +171,10 @@ def test_real_riegl_scan_projects_with_plausible_density(tmp_path: Path) -> None
     laz = shared_file("tls/rtls_riegl_vz400i_single_scan.laz")
     out = tmp_path / "riegl"
     assert (
-        main(["project", str(laz), "--out", str(out), "--step", "0.5", "--stack", "IRZ_N3_CAP"])
+        main(
+            ["project", str(laz), "--out", str(out), "--step", "0.5", "--zenith", "paper"]
+            + ["--stack", "IRZ_N3_CAP"]
+        )
         == 0
     )
     loaded = load_projected(out)
