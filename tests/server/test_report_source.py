@@ -210,7 +210,7 @@ def test_a_project_without_model_or_events_says_what_is_missing(
     """Only an ingested scan without ground truth: the report renders and names what is missing."""
     from spherelabel.io import write_scan
 
-    scan_file = toy_scan(step_deg=2.0)
+    scan_file = toy_scan(step_deg=1.5)
     scan_file.labels = None
     ply = write_scan(scan_file, tmp_path / "bare.ply")
     settings = _settings(tmp_path / "data")
