@@ -57,8 +57,9 @@ from spherelabel.schemas import ClassSchema
 _REPORT_EVERY_S = 0.5
 MIN_VALID_PIXELS = 16
 """Fewer pixels with a point (of a scan with more points) is no scan seen from its pose."""
-MAX_POINTS_PER_PIXEL = 1000
-"""More points per valid pixel than this: the points pile up, the pose is wrong."""
+MAX_POINTS_PER_PIXEL = 10_000
+"""More points per valid pixel than this: they pile up, the pose is wrong (a dense 0.25° scan
+holds a few per pixel; 10,000 leaves room for huge scans on coarse grids)."""
 
 
 class _Cancelled(Exception):
