@@ -23,8 +23,10 @@ minimises ``score = dispersion + HIDDEN_WEIGHT * hidden``:
 
 The search starts from seeds above the lowest points under the middle of the cloud, runs a
 pattern search (six axis steps, a parabola through each axis' three values) on 16 k points and
-4° cells down to 0.25 m steps, then on the full sample and 1° cells down to 1 cm. Each evaluation
-is one parallel numba pass over the sample per candidate, with a polynomial arctangent.
+4° cells down to 0.25 m steps, then on 32 k points and 1° cells down to 5 cm, then on the full
+sample down to 2 cm. Each evaluation
+is one parallel numba pass over the sample per candidate; cells come from lookup tables on
+cos(zenith) and a diamond angle, so no arctangent is taken.
 
 The estimate is *convincing* when the cloud looks like one scan from there: dispersion at most
 ``MAX_DISPERSION``, hidden share at most ``MAX_HIDDEN``, and a minimum that is sharp (every
@@ -58,8 +60,10 @@ SAMPLE_POINTS = 65_536
 COARSE_POINTS = 16_384
 COARSE_CELL_DEG = 4.0
 FINE_CELL_DEG = 1.0
+MIDDLE_POINTS = 32_768
 COARSE_MIN_STEP_M = 0.25
-FINE_MIN_STEP_M = 0.01
+MIDDLE_MIN_STEP_M = 0.05
+FINE_MIN_STEP_M = 0.03
 SHELL_M = 0.5
 HIDDEN_TOLERANCE = 0.2
 HIDDEN_WEIGHT = 2.0
@@ -125,35 +129,60 @@ class PositionEstimate:
         }
 
 
-@nb.njit(cache=True, inline="always")
-def _atan(a: float) -> float:
-    """arctan(a) for a in [0, 1], error below 1e-5 rad (a 1° cell needs 1e-3)."""
-    s = a * a
-    return ((((0.0208351 * s - 0.085133) * s + 0.180141) * s - 0.3302995) * s + 0.999866) * a
+LUT_SIZE = 8192
+"""Entries of the lookup tables that turn cos(zenith) and the diamond angle into cell indices."""
 
 
 @nb.njit(cache=True, inline="always")
-def _atan2(y: float, x: float) -> float:
-    """atan2 in (-pi, pi] from the polynomial ``_atan`` (4x faster than libm here)."""
-    ax, ay = abs(x), abs(y)
-    if ax == 0.0 and ay == 0.0:
-        return 0.0
-    r = math.pi / 2 - _atan(ax / ay) if ay > ax else _atan(ay / ax)
-    if x < 0:
-        r = math.pi - r
-    return -r if y < 0 else r
+def _diamond(x: float, y: float) -> float:
+    """A monotone stand-in for the azimuth: [0, 4) as atan2(y, x) mod 2π goes over [0, 2π)."""
+    p = y / (abs(x) + abs(y))
+    if x >= 0:
+        return p if y >= 0 else 4.0 + p
+    return 2.0 - p
+
+
+@nb.njit(cache=True)
+def _tables(cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Row boundaries in cos(zenith) (descending), column boundaries in diamond angle
+    (ascending), and a lookup table for each giving a first guess of the index."""
+    h = int(math.ceil(math.pi / cell))
+    w = int(math.ceil(2 * math.pi / cell))
+    cos_edge = np.empty(h + 1)
+    for k in range(h + 1):
+        cos_edge[k] = math.cos(min(k * cell, math.pi))
+    cos_edge[h] = -1.0 - 1e-12
+    dia_edge = np.empty(w + 1)
+    for k in range(w + 1):
+        a = min(k * cell, 2 * math.pi)
+        dia_edge[k] = _diamond(math.cos(a), math.sin(a)) if k < w else 4.0 + 1e-12
+    dia_edge[0] = 0.0
+    row_lut = np.empty(LUT_SIZE + 1, dtype=np.int32)
+    col_lut = np.empty(LUT_SIZE + 1, dtype=np.int32)
+    row = 0
+    col = 0
+    for i in range(LUT_SIZE + 1):
+        t = 1.0 - 2.0 * i / LUT_SIZE  # cos(zenith) at the bin's upper end
+        while row + 1 < h and t <= cos_edge[row + 1]:
+            row += 1
+        row_lut[i] = row
+        d = 4.0 * i / LUT_SIZE
+        while col + 1 < w and d >= dia_edge[col + 1]:
+            col += 1
+        col_lut[i] = col
+    return cos_edge, dia_edge, row_lut, col_lut
 
 
 @nb.njit(cache=True, parallel=True)
 def _likeness_kernel(pts: np.ndarray, centres: np.ndarray, cell: float, tol: float) -> np.ndarray:
     """(K, 3) float64 [excess dispersion, hidden share, solid angle covered (sr)] of (N, 3)
     float32 ``pts`` seen from each of the (K, 3) float64 ``centres`` (same frame) on
-    (zenith, azimuth) cells of ``cell`` rad."""
+    (zenith, azimuth) cells of ``cell`` rad (cell indices from lookup tables, no arctangent)."""
     k = centres.shape[0]
     n = pts.shape[0]
-    h = int(math.ceil(math.pi / cell))
-    w = int(math.ceil(2 * math.pi / cell))
-    inv = 1.0 / cell
+    cos_edge, dia_edge, row_lut, col_lut = _tables(cell)
+    h = len(cos_edge) - 1
+    w = len(dia_edge) - 1
     far = (1.0 + tol) ** 2
     area = np.empty(h)  # solid angle of one cell of each row
     for row in range(h):
@@ -174,13 +203,25 @@ def _likeness_kernel(pts: np.ndarray, centres: np.ndarray, cell: float, tol: flo
             x = pts[i, 0] - cx
             y = pts[i, 1] - cy
             z = pts[i, 2] - cz
-            rho2 = x * x + y * y
-            r2 = rho2 + z * z
+            r2 = x * x + y * y + z * z
             if r2 == 0.0:
                 where[i] = -1
                 continue
-            row = min(int(_atan2(math.sqrt(rho2), z) * inv), h - 1)
-            col = min(int((_atan2(y, x) + math.pi) * inv), w - 1)
+            t = z / math.sqrt(r2)
+            row = row_lut[int((1.0 - t) * (0.5 * LUT_SIZE))]
+            while row + 1 < h and t <= cos_edge[row + 1]:
+                row += 1
+            while row > 0 and t > cos_edge[row]:
+                row -= 1
+            if x == 0.0 and y == 0.0:
+                col = 0
+            else:
+                d = _diamond(x, y)
+                col = col_lut[min(int(d * (0.25 * LUT_SIZE)), LUT_SIZE)]
+                while col + 1 < w and d >= dia_edge[col + 1]:
+                    col += 1
+                while col > 0 and d < dia_edge[col]:
+                    col -= 1
             p = row * w + col
             v = count[p]
             if v == 0:
@@ -364,9 +405,11 @@ def estimate_scanner_position(scan: Scan, *, seed: int = 0) -> PositionEstimate:
     start = seeds[int(np.argmin(coarse.scores(seeds)))]
     step = float(np.clip((hi - lo).max() / 8, 4 * COARSE_MIN_STEP_M, 20.0))
     centre = coarse.run(start, step, COARSE_MIN_STEP_M)
+    middle = _Search(pts[:MIDDLE_POINTS], FINE_CELL_DEG)
+    centre = middle.run(centre, COARSE_MIN_STEP_M, MIDDLE_MIN_STEP_M)
     fine = _Search(pts, FINE_CELL_DEG)
-    centre = fine.run(centre, COARSE_MIN_STEP_M, FINE_MIN_STEP_M)
-    evaluations = coarse.evaluations + fine.evaluations
+    centre = fine.run(centre, MIDDLE_MIN_STEP_M, FINE_MIN_STEP_M)
+    evaluations = coarse.evaluations + middle.evaluations + fine.evaluations
     return _finish(pts, centre, reference, started, evaluations, MIN_SHARPNESS)
 
 

@@ -25,6 +25,7 @@ COMMAND_MODULES: list[str] = [
     "server.report_cli",
     "spherelabel.cli.frontend_bench",
     "spherelabel.cli.io_commands",
+    "spherelabel.cli.pose_bench",
     "spherelabel.cli.project",
     "spherelabel.cli.report",
     "spherelabel.cli.stage1_bench",
