@@ -42,7 +42,7 @@ from .projected import (
 from .projection import GridParams, Projection, project
 from .refine import RefineParams, Stage3, class_histogram, stage3
 from .scan import Scan
-from .schemas import ClassSchema, load_schema
+from .schemas import ClassSchema, load_schema, schema_from_manifest
 
 if TYPE_CHECKING:
     from .features import PointFeatures
@@ -105,12 +105,22 @@ def open_cloud(folder: str | Path) -> ProjectedCloud:
     projected = load_projected(folder, mmap=True)
     source = projected.manifest.get("source", {})
     path = _source_file(folder, source)
-    scans = read_scans(path, schema=source.get("schema"))
+    schema = schema_from_manifest(projected.manifest)
+    reading = source.get("reading") or {}
+    label_map = reading.get("label_map")
+    scans = read_scans(
+        path,
+        schema=schema,
+        label_map=None if label_map is None else {int(k): int(v) for k, v in label_map.items()},
+        labels=reading.get("labels"),
+    )
     wanted = source.get("name")
     matching = [s for s in scans if s.name == wanted] or (scans if len(scans) == 1 else [])
     if not matching:
         raise ScanReadError(f"no scan named {wanted!r} in the file", path=path)
     scan = matching[0]
+    if source.get("pose") is not None:  # the pose it was projected from: given or estimated too
+        scan = scan.with_pose(np.asarray(source["pose"]), source.get("pose_provenance"))
     grid = GridParams.parse(projected.manifest["grid"], source=str(folder / MANIFEST))
     projection = project(scan.scanner_xyz(), grid)
     if projection.pixel.shape != projected.pixel.shape or not np.array_equal(
@@ -121,7 +131,7 @@ def open_cloud(folder: str | Path) -> ProjectedCloud:
             path=folder,
             hint="the scan file changed since projection: re-project it",
         )
-    schema = load_schema(scan.schema or source.get("schema") or "mangrove3d")
+    schema = schema or load_schema(scan.schema or "mangrove3d")
     return ProjectedCloud(folder.name, folder, scan, projection, projected, schema)
 
 

@@ -127,7 +127,7 @@ def run_pose_bench(
                 case["cpu_s"],
                 len(case["runs_s"]),
                 "-" if case["error_m"] is None else f"{case['error_m']:.3f}",
-                "yes" if case["convincing"] else f"no ({est['reason'].split(':')[0]})",
+                "yes" if case["convincing"] else f"no ({est['reason'].split(' (')[0]})",
                 est["evaluations"],
             ]
         )

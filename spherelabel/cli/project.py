@@ -85,6 +85,15 @@ def _folder_names(names: list[str]) -> list[str]:
     return out
 
 
+def _label_map(args: argparse.Namespace, schema: Any) -> dict[str, int] | None:
+    """The --label-map as JSON-ready {source id: schema id} (manifest keys are strings)."""
+    from ..schemas import load_label_map
+
+    if args.label_map is None:
+        return None
+    return {str(k): v for k, v in load_label_map(args.label_map, schema).items()}
+
+
 def run(args: argparse.Namespace) -> int:
     from ..maps import MapParams
     from ..schemas import load_schema
@@ -99,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         scans = read_resolved(args)
         schema = load_schema(args.schema) if args.schema else None
         grids = [grid_for(scan, args) for scan in scans]
+        reading = {"label_map": _label_map(args, schema), "labels": args.labels}
         checksum = _sha256(args.file)
         if not scans:
             raise ScanReadError("the file holds no scan", path=args.file)
@@ -109,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
             summary = project_one(
                 scan, out, grid=grids[k], fparams=fparams, mparams=mparams, stacks=stacks,
                 checksum=checksum, schema=schema, previews=not args.no_previews,
-                progress=share,
+                progress=share, reading=reading,
             )  # fmt: skip
             print(summary)
     return 0
@@ -127,9 +137,14 @@ def project_one(
     schema: str | Any | None,
     previews: bool,
     progress: ProgressFn,
+    reading: dict[str, Any] | None = None,
 ) -> str:
     """Project, featurise, build and save one scan; returns its summary (a line, then the
-    scanner's and, when points fell off the zenith range, that account)."""
+    scanner's and, when points fell off the zenith range, that account).
+
+    ``reading``: how the file was read (``label_map``, ``labels``), kept in the manifest's
+    ``source`` so that export reads the points and labels back the same way.
+    """
     from ..features import compute_features
     from ..maps import build_cube, label_mask
     from ..projected import save_projected
@@ -154,6 +169,7 @@ def project_one(
         feature_params=fparams, source_sha256=checksum, progress=scaled(progress, 0.7, 0.8),
     )  # fmt: skip
     progress(0.8, "writing")
+    cube.manifest["source"]["reading"] = reading or {}
     labels = palette = classes = None
     if scan.labels is not None:
         labels = label_mask(projection, scan.labels)

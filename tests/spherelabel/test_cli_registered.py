@@ -277,3 +277,29 @@ def test_las_classification_codes_as_labels(
     assert code == 0 and json.loads(stdout)["scans"][0]["labels"] is None
     err = _fails(["info", str(path), "--labels", "no_such_dim"], capsys)
     assert "no per-point 'no_such_dim'" in err
+
+
+def test_export_reads_given_poses_and_label_maps_back(
+    merged_ply: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from spherelabel.export import open_cloud
+
+    given = ",".join(str(v) for v in UTM + [0.0, 0.0, 0.0])
+    out = tmp_path / "plot"
+    assert (
+        main(["project", str(merged_ply), "--out", str(out), *FAST, "--scanner-position", given])
+        == 0
+    )
+    cloud = open_cloud(out)  # re-reads the file and re-projects it from the manifest's pose
+    assert cloud.scan.pose_provenance == "given" and cloud.scan.labels is not None
+    ply = _foreign_ply(tmp_path / "lab.ply")
+    mapping = tmp_path / "map.toml"
+    mapping.write_text('1000 = 2\n2000 = "ground"\n3000 = 255\n')
+    lab = tmp_path / "lab"
+    args = ["--schema", "forestsemantic", "--label-map", str(mapping)]
+    assert main(["project", str(ply), "--out", str(lab), *FAST, *args]) == 0
+    capsys.readouterr()
+    cloud = open_cloud(lab)
+    assert cloud.scan.labels is not None
+    assert np.bincount(cloud.scan.labels, minlength=256)[[1, 2, 255]].tolist() == [500, 250, 250]
+    assert cloud.schema.name == "forestsemantic"
