@@ -31,6 +31,7 @@ from .routes import (
     jobs,
     labels,
     layers,
+    members,
     models,
     projects,
     review,
@@ -46,6 +47,7 @@ ROUTERS = [
     auth.router,
     users.router,
     projects.router,
+    members.router,
     scans.router,
     labels.router,
     events.router,
@@ -66,12 +68,11 @@ use come from `POST /api/v1/auth/tokens`. Every operation lists the role it need
 """
 
 
-def _required_role(dependant: Dependant) -> str | None:
+def _role_guard(dependant: Dependant) -> object | None:
     for dep in dependant.dependencies:
-        role = getattr(dep.call, "required_role", None)
-        if role is not None:
-            return str(role.value)
-        found = _required_role(dep)
+        if getattr(dep.call, "required_role", None) is not None:
+            return dep.call
+        found = _role_guard(dep)
         if found:
             return found
     return None
@@ -80,10 +81,17 @@ def _required_role(dependant: Dependant) -> str | None:
 def _document_roles(router: APIRouter) -> None:
     for route in router.routes:
         if isinstance(route, APIRoute):
-            role = _required_role(route.dependant)
-            if role and "x-required-role" not in (route.openapi_extra or {}):  # once per process
-                route.openapi_extra = {**(route.openapi_extra or {}), "x-required-role": role}
-                route.description = f"{route.description}\n\nRequires role **{role}**.".strip()
+            guard = _role_guard(route.dependant)
+            if guard is None or "x-required-role" in (route.openapi_extra or {}):  # once
+                continue
+            role = str(guard.required_role.value)  # type: ignore[attr-defined]
+            extra: dict[str, object] = {"x-required-role": role}
+            where = ""
+            if getattr(guard, "project_scoped", False):
+                extra["x-project-scoped"] = True
+                where = " in the project (admins: everywhere; non-members get 404)"
+            route.openapi_extra = {**(route.openapi_extra or {}), **extra}
+            route.description = f"{route.description}\n\nRequires role **{role}**{where}.".strip()
 
 
 class FrontendFiles(StaticFiles):

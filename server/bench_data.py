@@ -45,7 +45,7 @@ def prepare(settings: Any, *, users: int, scans: int, seed: int = 0) -> dict[str
     from spherelabel.render import render_map, render_stack
     from spherelabel.schemas import load_schema
 
-    from .db import Project, Role, Scan, ScanStatus
+    from .db import MemberRole, Project, ProjectMember, Role, Scan, ScanStatus
     from .db.migrate import upgrade
     from .db.session import Database
     from .schemas.review import NewItem
@@ -60,12 +60,13 @@ def prepare(settings: Any, *, users: int, scans: int, seed: int = 0) -> dict[str
     db = Database.from_settings(settings)
     storage = Storage(settings.data_dir)
     upgrade(db.engine)
-    tokens = []
+    tokens, user_ids = [], []
     with db.session_factory() as session:
         for i in range(users):
             user = users_service.create_user(
                 session, name=f"annotator{i:02d}", role=Role.annotator, password=None
             )
+            user_ids.append(user.id)
             tokens.append(
                 users_service.create_api_token(
                     session, settings, user=user, name="bench", expires_days=1
@@ -80,6 +81,11 @@ def prepare(settings: Any, *, users: int, scans: int, seed: int = 0) -> dict[str
             maps={"params": {}, "stacks": list(STACKS)},
         )
         session.add(project)
+        session.flush()
+        session.add_all(
+            ProjectMember(project_id=project.id, user_id=uid, role=MemberRole.annotator)
+            for uid in user_ids
+        )
         session.commit()
         cube, valid = _synthetic_cube(rng)
         channels = [c for group in STACKS.values() for c in group]

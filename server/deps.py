@@ -1,19 +1,23 @@
 """FastAPI dependencies, as ``Annotated`` aliases: ``SessionDep``, ``SettingsDep``, ``StorageDep``,
-``CurrentUser`` and the role guards ``AnnotatorUser`` < ``CuratorUser`` < ``AdminUser``.
+``CurrentUser``, the role guards ``AnnotatorUser`` < ``CuratorUser`` < ``AdminUser`` and the
+project guards (``ProjectMember``, ``ProjectCurator``, ``ScanMember``, ... ``BodyCurator``).
 
 The app factory puts the settings, the database and the storage on ``app.state``; nothing here is
 created at import. Each role guard carries ``required_role`` so the OpenAPI
-(``x-required-role``) and the route-walk test can tell what every operation needs.
+(``x-required-role``) and the route-walk test can tell what every operation needs; the project
+guards also carry ``project_scoped`` (``x-project-scoped``): their role is the one the user has in
+the project the path names (see ``services.members``).
 """
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import AsyncIterator, Callable, Coroutine
 from datetime import timedelta
-from typing import Annotated
+from typing import Annotated, Any
 
 import sqlalchemy as sa
-from fastapi import Depends, Query, Request
+from fastapi import Depends, Path, Query, Request
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
@@ -21,7 +25,9 @@ from sqlalchemy.orm import Session
 from .db import ApiToken, Role, TokenKind, User, utcnow
 from .db.session import Database, begin_write
 from .errors import Forbidden, Unauthorized
+from .schemas.ids import MAX_ID
 from .security import token_digest
+from .services import members as members_service
 from .settings import Settings
 from .storage import Storage
 
@@ -141,3 +147,56 @@ CuratorUser = Annotated[User, Depends(require_curator)]
 AdminUser = Annotated[User, Depends(require_admin)]
 StreamUser = Annotated[User, Depends(require_annotator_stream)]
 """An annotator authenticated by header or ``?access_token=`` (Server-Sent Events only)."""
+
+
+def _project_guard(
+    scope: members_service.Scope | None,
+    role: Role,
+    source: Callable[..., User] = get_current_user,
+) -> Callable[..., User]:
+    """A dependency that resolves the project of the path's ``<scope>_id`` and checks the user's
+    role there (404 for a non-member, 403 below ``role``; admins pass). With ``scope`` None it
+    only authenticates: the route names the project in its body and calls
+    ``members_service.require`` itself (``BodyCurator``)."""
+    param = f"{scope}_id"
+
+    def guard(session: Session, user: User, **ident: int) -> User:
+        if scope is not None:
+            members_service.require_for(
+                session, user=user, scope=scope, ident=ident[param], role=role
+            )
+            session.commit()  # end the read: a long poll or an upload holds no snapshot
+        return user
+
+    params = [
+        inspect.Parameter("session", inspect.Parameter.KEYWORD_ONLY, annotation=SessionDep),
+        inspect.Parameter(
+            "user", inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[User, Depends(source)]
+        ),
+    ]
+    if scope is not None:
+        path_id: Any = Annotated[int, Path(ge=1, le=MAX_ID)]
+        params.append(inspect.Parameter(param, inspect.Parameter.KEYWORD_ONLY, annotation=path_id))
+    guard.__signature__ = inspect.Signature(params, return_annotation=User)  # type: ignore[attr-defined]
+    guard.__name__ = f"require_{role.value}_in_{scope or 'body'}_project"
+    guard.required_role = role  # type: ignore[attr-defined]
+    guard.project_scoped = True  # type: ignore[attr-defined]
+    return guard
+
+
+ProjectMember = Annotated[User, Depends(_project_guard("project", Role.annotator))]
+"""A member of the path's ``{project_id}`` (any role), or an admin."""
+ProjectCurator = Annotated[User, Depends(_project_guard("project", Role.curator))]
+"""A curator member of the path's ``{project_id}``, or an admin."""
+ScanMember = Annotated[User, Depends(_project_guard("scan", Role.annotator))]
+ScanCurator = Annotated[User, Depends(_project_guard("scan", Role.curator))]
+JobMember = Annotated[User, Depends(_project_guard("job", Role.annotator))]
+JobCurator = Annotated[User, Depends(_project_guard("job", Role.curator))]
+JobStreamMember = Annotated[User, Depends(_project_guard("job", Role.annotator, get_stream_user))]
+ItemMember = Annotated[User, Depends(_project_guard("item", Role.annotator))]
+ItemCurator = Annotated[User, Depends(_project_guard("item", Role.curator))]
+ModelMember = Annotated[User, Depends(_project_guard("model", Role.annotator))]
+ModelCurator = Annotated[User, Depends(_project_guard("model", Role.curator))]
+BodyCurator = Annotated[User, Depends(_project_guard(None, Role.curator))]
+"""Authenticated; the route checks the curator role in the project(s) its body or query
+names (``members_service.require``)."""

@@ -7,6 +7,7 @@ from .base import Base, utcnow
 from .ensembles import ModelStatus, ModelVersion, Prediction
 from .jobs import Job, JobStatus, JobType
 from .labels import AnnotationEvent, LabelSource, LabelVersion
+from .members import MemberRole, ProjectMember
 from .projects import Artefact, Project, Scan, ScanStatus
 from .review import Resolution, ReviewItem, ReviewStatus
 from .users import ApiToken, Role, TokenKind, User
@@ -21,10 +22,12 @@ __all__ = [
     "JobType",
     "LabelSource",
     "LabelVersion",
+    "MemberRole",
     "ModelStatus",
     "ModelVersion",
     "Prediction",
     "Project",
+    "ProjectMember",
     "Resolution",
     "ReviewItem",
     "ReviewStatus",

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Body, Query, status
 
-from ..deps import AnnotatorUser, CuratorUser, SessionDep
+from ..deps import ScanCurator, ScanMember, SessionDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.events import EventCreate, EventRead
 from ..schemas.ids import MAX_ID
@@ -23,7 +23,7 @@ NOT_FOUND: Responses = {404: {"model": Problem, "description": "unknown scan"}}
 def add_events(
     scan_id: PathId,
     events: Annotated[list[EventCreate], Body(min_length=1, max_length=1000)],
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
 ) -> list[EventRead]:
     """Record annotation effort (per tool, with or without a save) for the calling user."""
@@ -34,7 +34,7 @@ def add_events(
 @router.get("", response_model=list[EventRead], responses=NOT_FOUND)
 def list_events(
     scan_id: PathId,
-    user: CuratorUser,
+    user: ScanCurator,
     session: SessionDep,
     user_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,

@@ -12,7 +12,7 @@ from fastapi import APIRouter, Query, Response
 from fastapi.responses import FileResponse
 from starlette.background import BackgroundTask
 
-from ..deps import AnnotatorUser, CuratorUser, SessionDep, StorageDep
+from ..deps import ProjectCurator, ScanMember, SessionDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.ids import MAX_ID
 from ..services import export as service
@@ -32,7 +32,7 @@ NOT_FOUND: Responses = {404: {"model": Problem, "description": "unknown scan, pr
 )
 def export_mask(
     scan_id: PathId,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     storage: StorageDep,
     version: Annotated[
@@ -51,7 +51,7 @@ def export_mask(
     responses={200: {"content": {"application/zip": {}}}, **NOT_FOUND},
 )
 def export_dataset(
-    project_id: PathId, user: CuratorUser, session: SessionDep, storage: StorageDep
+    project_id: PathId, user: ProjectCurator, session: SessionDep, storage: StorageDep
 ) -> FileResponse:
     """Every scan's current mask and verified mask, with project.json and scans.json."""
     project = projects_service.get_project(session, project_id=project_id)

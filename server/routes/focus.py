@@ -10,7 +10,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from ..deps import AnnotatorUser, SessionDep, SettingsDep
+from ..deps import ScanMember, SessionDep, SettingsDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.focus import FocusCreate, FocusKind, FocusRead
 from ..schemas.ids import MAX_ID
@@ -31,7 +31,7 @@ def _check_scan(session: SessionDep, scan_id: int) -> None:
 
 @router.post("", response_model=FocusRead, status_code=status.HTTP_201_CREATED, responses=NOT_FOUND)
 def post_focus(
-    scan_id: PathId, focus: FocusCreate, user: AnnotatorUser, session: SessionDep,
+    scan_id: PathId, focus: FocusCreate, user: ScanMember, session: SessionDep,
     settings: SettingsDep,
 ) -> FocusRead:  # fmt: skip
     """Publish a region (for the viewer to highlight) or a pixel (for the canvas to centre on)."""
@@ -46,7 +46,7 @@ def post_focus(
 )
 async def get_focus(
     scan_id: PathId,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     settings: SettingsDep,
     kind: Annotated[FocusKind, Query(description="which focus to wait for")],

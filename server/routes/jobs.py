@@ -15,12 +15,14 @@ from starlette.concurrency import run_in_threadpool
 from ..db import Job, JobStatus, JobType
 from ..deps import (
     AnnotatorUser,
-    CuratorUser,
+    BodyCurator,
     DatabaseDep,
+    JobCurator,
+    JobMember,
+    JobStreamMember,
     SessionDep,
     SettingsDep,
     StorageDep,
-    StreamUser,
 )
 from ..errors import PROBLEM_RESPONSES, NotFound, Problem, Responses
 from ..schemas.ids import MAX_ID
@@ -40,7 +42,7 @@ NOT_FOUND: Responses = {404: {"model": Problem, "description": "unknown job (or 
     responses={**NOT_FOUND, 409: {"model": Problem}},
 )
 def create_job(
-    body: JobCreate, user: CuratorUser, session: SessionDep, settings: SettingsDep
+    body: JobCreate, user: BodyCurator, session: SessionDep, settings: SettingsDep
 ) -> JobRead:
     """Queue a job (a row, then the queue). Ingest jobs come with uploads. A train job's
     ``options`` are checked here (TrainOptions): a bad key or value is a 422."""
@@ -63,9 +65,11 @@ def list_jobs(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[JobRead]:
-    """Jobs, newest first."""
+    """Jobs of the user's projects, newest first (a ``project_id`` the user is not a member of
+    is a 404)."""
     jobs = service.list_jobs(
         session,
+        user=user,
         status=status,
         type=type,
         project_id=project_id,
@@ -79,7 +83,7 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobDetail, responses=NOT_FOUND)
-def get_job(job_id: PathId, user: AnnotatorUser, session: SessionDep) -> JobDetail:
+def get_job(job_id: PathId, user: JobMember, session: SessionDep) -> JobDetail:
     """A job with its log."""
     return JobDetail.model_validate(service.get_job(session, job_id=job_id))
 
@@ -87,7 +91,7 @@ def get_job(job_id: PathId, user: AnnotatorUser, session: SessionDep) -> JobDeta
 @router.post(
     "/{job_id}/cancel", response_model=JobRead, responses={**NOT_FOUND, 409: {"model": Problem}}
 )
-def cancel_job(job_id: PathId, user: CuratorUser, session: SessionDep) -> JobRead:
+def cancel_job(job_id: PathId, user: JobCurator, session: SessionDep) -> JobRead:
     """Cancel a queued job now, or ask a running one to stop; 409 if it has finished."""
     return JobRead.model_validate(service.cancel_job(session, job_id=job_id))
 
@@ -103,7 +107,7 @@ def cancel_job(job_id: PathId, user: CuratorUser, session: SessionDep) -> JobRea
 def job_file(
     job_id: PathId,
     name: Annotated[str, Path(max_length=255, description="a name in result.files")],
-    user: CuratorUser,
+    user: JobCurator,
     session: SessionDep,
     storage: StorageDep,
 ) -> Response:
@@ -129,7 +133,7 @@ def _existing_job(job_id: PathId, session: SessionDep) -> Job:
     },
 )
 async def job_events(
-    user: StreamUser,  # first: authentication is checked before the job is looked up
+    user: JobStreamMember,  # first: authentication and membership before the job is read
     job: Annotated[Job, Depends(_existing_job)],
     db: DatabaseDep,
     settings: SettingsDep,

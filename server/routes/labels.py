@@ -8,7 +8,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, File, Form, Header, Query, Response, UploadFile
 
 from ..db import LabelSource
-from ..deps import AnnotatorUser, SessionDep, StorageDep
+from ..deps import ScanMember, SessionDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.ids import MAX_ID
 from ..schemas.labels import AcceptRequest, LabelVersionRead, RevertRequest
@@ -51,7 +51,7 @@ def _with_etag(response: Response, row: object) -> LabelVersionRead:
 @router.get("", response_class=Response, responses={200: PNG, 304: {}, **NOT_FOUND})
 def current_mask(
     scan_id: PathId,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     storage: StorageDep,
     if_none_match: IfNoneMatch = None,
@@ -69,7 +69,7 @@ def current_mask(
 def save_mask(
     scan_id: PathId,
     response: Response,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     storage: StorageDep,
     mask: Annotated[
@@ -116,7 +116,7 @@ def save_mask(
 
 @router.get("/verified.png", response_class=Response, responses={200: PNG, **NOT_FOUND})
 def current_verified(
-    scan_id: PathId, user: AnnotatorUser, session: SessionDep, storage: StorageDep
+    scan_id: PathId, user: ScanMember, session: SessionDep, storage: StorageDep
 ) -> Response:
     """The current verified-pixel mask as PNG (1 = verified, 0 = not)."""
     scan = scans_service.get_scan(session, scan_id=scan_id)
@@ -127,7 +127,7 @@ def current_verified(
 @router.get("/versions", response_model=list[LabelVersionRead], responses=NOT_FOUND)
 def history(
     scan_id: PathId,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
@@ -140,7 +140,7 @@ def history(
 
 @router.get("/versions/{version}", response_model=LabelVersionRead, responses=NOT_FOUND)
 def get_version(
-    scan_id: PathId, version: PathId, user: AnnotatorUser, session: SessionDep
+    scan_id: PathId, version: PathId, user: ScanMember, session: SessionDep
 ) -> LabelVersionRead:
     return LabelVersionRead.model_validate(
         service.get_version(session, scan_id=scan_id, version=version)
@@ -151,7 +151,7 @@ def get_version(
     "/versions/{version}/mask.png", response_class=Response, responses={200: PNG, **NOT_FOUND}
 )
 def version_mask(
-    scan_id: PathId, version: PathId, user: AnnotatorUser, session: SessionDep, storage: StorageDep
+    scan_id: PathId, version: PathId, user: ScanMember, session: SessionDep, storage: StorageDep
 ) -> Response:
     """The mask of any version as PNG (versions never change: cacheable for good)."""
     row = service.get_version(session, scan_id=scan_id, version=version)
@@ -168,7 +168,7 @@ def revert(
     scan_id: PathId,
     body: RevertRequest,
     response: Response,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     storage: StorageDep,
     if_match: IfMatch = None,
@@ -193,7 +193,7 @@ def accept_pseudo_label(
     scan_id: PathId,
     body: AcceptRequest,
     response: Response,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     storage: StorageDep,
     if_match: IfMatch = None,

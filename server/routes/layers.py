@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Response
 
-from ..deps import AnnotatorUser, SessionDep, StorageDep
+from ..deps import ScanMember, SessionDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.ids import MAX_ID
 from ..schemas.layers import LayerRead
@@ -29,7 +29,7 @@ IfNoneMatch = Annotated[str | None, Header(description="an ETag: 304 if it is st
 
 @router.get("", response_model=list[LayerRead], responses=NOT_FOUND)
 def list_layers(
-    scan_id: PathId, user: AnnotatorUser, session: SessionDep, storage: StorageDep
+    scan_id: PathId, user: ScanMember, session: SessionDep, storage: StorageDep
 ) -> list[LayerRead]:
     """Every layer of the scan with its PNG and .npy URLs."""
     scan = scans_service.get_scan(session, scan_id=scan_id)
@@ -66,7 +66,7 @@ def _serve(
 def layer_png(
     scan_id: PathId,
     name: str,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     storage: StorageDep,
     model_version_id: ModelVersion = None,
@@ -89,7 +89,7 @@ def layer_png(
 def layer_npy(
     scan_id: PathId,
     name: str,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     storage: StorageDep,
     model_version_id: ModelVersion = None,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, status
 
-from ..deps import AdminUser, AnnotatorUser, CuratorUser, SessionDep
+from ..deps import AdminUser, AnnotatorUser, CuratorUser, ProjectCurator, ProjectMember, SessionDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.projects import (
     GuidelineRead,
@@ -22,7 +22,8 @@ NOT_FOUND: Responses = {404: {"model": Problem, "description": "unknown project"
 
 @router.get("", response_model=list[ProjectRead])
 def list_projects(user: AnnotatorUser, session: SessionDep) -> list[ProjectRead]:
-    projects = service.list_projects(session)
+    """The projects the user is a member of (admins: every project)."""
+    projects = service.list_projects(session, user=user)
     counts = service.scan_counts(session, [p.id for p in projects])
     return [service.to_read(p, counts.get(p.id, 0)) for p in projects]
 
@@ -37,19 +38,20 @@ def list_projects(user: AnnotatorUser, session: SessionDep) -> list[ProjectRead]
     },
 )
 def create_project(body: ProjectCreate, user: CuratorUser, session: SessionDep) -> ProjectRead:
-    """Create a project; the class schema and parameters are copied into it (never drift)."""
+    """Create a project; the class schema and parameters are copied into it (never drift).
+    The creator becomes its curator member."""
     return service.to_read(service.create_project(session, body=body, user=user), 0)
 
 
 @router.get("/{project_id}", response_model=ProjectRead, responses=NOT_FOUND)
-def get_project(project_id: PathId, user: AnnotatorUser, session: SessionDep) -> ProjectRead:
+def get_project(project_id: PathId, user: ProjectMember, session: SessionDep) -> ProjectRead:
     project = service.get_project(session, project_id=project_id)
     return service.to_read(project, service.scan_counts(session, [project_id]).get(project_id, 0))
 
 
 @router.patch("/{project_id}", response_model=ProjectRead, responses=NOT_FOUND)
 def update_project(
-    project_id: PathId, body: ProjectUpdate, user: CuratorUser, session: SessionDep
+    project_id: PathId, body: ProjectUpdate, user: ProjectCurator, session: SessionDep
 ) -> ProjectRead:
     """Change the description or the review map (curators)."""
     project = service.update_project(
@@ -65,7 +67,7 @@ def delete_project(project_id: PathId, user: AdminUser, session: SessionDep) -> 
 
 
 @router.get("/{project_id}/guideline", response_model=GuidelineRead, responses=NOT_FOUND)
-def get_guideline(project_id: PathId, user: AnnotatorUser, session: SessionDep) -> GuidelineRead:
+def get_guideline(project_id: PathId, user: ProjectMember, session: SessionDep) -> GuidelineRead:
     """The project's annotation guideline as Markdown ("" while none was written)."""
     return service.guideline(service.get_project(session, project_id=project_id))
 
@@ -80,7 +82,7 @@ def get_guideline(project_id: PathId, user: AnnotatorUser, session: SessionDep) 
     },
 )
 def put_guideline(
-    project_id: PathId, body: GuidelineUpdate, user: CuratorUser, session: SessionDep
+    project_id: PathId, body: GuidelineUpdate, user: ProjectCurator, session: SessionDep
 ) -> GuidelineRead:
     """Replace the annotation guideline (Markdown, up to 100,000 characters)."""
     return service.set_guideline(session, project_id=project_id, markdown=body.markdown)

@@ -6,8 +6,8 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, status
 
-from ..db import ReviewStatus
-from ..deps import AnnotatorUser, CuratorUser, SessionDep, StorageDep
+from ..db import ReviewStatus, Role
+from ..deps import AnnotatorUser, BodyCurator, ItemCurator, ItemMember, SessionDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.ids import MAX_ID
 from ..schemas.review import (
@@ -17,6 +17,7 @@ from ..schemas.review import (
     ReviewItemsCreate,
     ReviewSort,
 )
+from ..services import members as members_service
 from ..services import review as service
 from .params import PathId
 
@@ -44,9 +45,11 @@ def list_items(
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[ReviewItemRead]:
-    """The queue, most uncertain first by default, across all scans."""
+    """The queue, most uncertain first by default, across the scans of the user's projects
+    (a ``project_id`` the user is not a member of is a 404)."""
     items = service.list_items(
         session,
+        user=user,
         project_id=project_id,
         scan_id=scan_id,
         status=status,
@@ -67,10 +70,13 @@ def list_items(
     responses={**NOT_FOUND, 422: {"model": Problem}},
 )
 def add_items(
-    body: ReviewItemsCreate, user: CuratorUser, session: SessionDep, storage: StorageDep
+    body: ReviewItemsCreate, user: BodyCurator, session: SessionDep, storage: StorageDep
 ) -> list[ReviewItemRead]:
     """Add regions to the queue (predict jobs do this from the uncertainty maps); each gets the
     majority class of the pseudo-label inside it when the scan has a prediction."""
+    members_service.require_for(
+        session, user=user, scope="scan", ident=body.scan_id, role=Role.curator
+    )
     items = service.add_items(
         session,
         storage,
@@ -82,12 +88,12 @@ def add_items(
 
 
 @router.get("/{item_id}", response_model=ReviewItemRead, responses=NOT_FOUND)
-def get_item(item_id: PathId, user: AnnotatorUser, session: SessionDep) -> ReviewItemRead:
+def get_item(item_id: PathId, user: ItemMember, session: SessionDep) -> ReviewItemRead:
     return service.to_read(service.get_item(session, item_id=item_id))
 
 
 @router.post("/{item_id}/claim", response_model=ReviewItemRead, responses={**NOT_FOUND, **CONFLICT})
-def claim(item_id: PathId, user: AnnotatorUser, session: SessionDep) -> ReviewItemRead:
+def claim(item_id: PathId, user: ItemMember, session: SessionDep) -> ReviewItemRead:
     """Take an open item (or one assigned to you); 409 if someone else holds it."""
     return service.to_read(service.claim(session, item_id=item_id, user=user))
 
@@ -95,7 +101,7 @@ def claim(item_id: PathId, user: AnnotatorUser, session: SessionDep) -> ReviewIt
 @router.post(
     "/{item_id}/release", response_model=ReviewItemRead, responses={**NOT_FOUND, **CONFLICT}
 )
-def release(item_id: PathId, user: AnnotatorUser, session: SessionDep) -> ReviewItemRead:
+def release(item_id: PathId, user: ItemMember, session: SessionDep) -> ReviewItemRead:
     """Put a claimed item back into the queue."""
     return service.to_read(service.release(session, item_id=item_id, user=user))
 
@@ -108,7 +114,7 @@ def release(item_id: PathId, user: AnnotatorUser, session: SessionDep) -> Review
 def resolve(
     item_id: PathId,
     body: ResolveRequest,
-    user: AnnotatorUser,
+    user: ItemMember,
     session: SessionDep,
     storage: StorageDep,
     if_match: Annotated[
@@ -140,7 +146,7 @@ def resolve(
     "/{item_id}/assign", response_model=ReviewItemRead, responses={**NOT_FOUND, **CONFLICT}
 )
 def assign(
-    item_id: PathId, body: AssignRequest, user: CuratorUser, session: SessionDep
+    item_id: PathId, body: AssignRequest, user: ItemCurator, session: SessionDep
 ) -> ReviewItemRead:
-    """Send an item to an annotator (curators)."""
+    """Send an item to a member of its project (curators); 422 for a non-member."""
     return service.to_read(service.assign(session, item_id=item_id, user_id=body.user_id))

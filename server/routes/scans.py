@@ -8,7 +8,17 @@ from fastapi import APIRouter, Header, Query, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
 from ..db import ScanStatus
-from ..deps import AnnotatorUser, CuratorUser, DatabaseDep, SessionDep, SettingsDep, StorageDep
+from ..deps import (
+    CuratorUser,
+    DatabaseDep,
+    ProjectCurator,
+    ProjectMember,
+    ScanCurator,
+    ScanMember,
+    SessionDep,
+    SettingsDep,
+    StorageDep,
+)
 from ..errors import PROBLEM_RESPONSES, Invalid, Problem, Responses, TooLarge
 from ..schemas.ids import MAX_ID
 from ..schemas.scans import ImportFile, ScanDetail, ScanImport, ScanName, ScanRead
@@ -45,7 +55,7 @@ OCTET_BODY: dict[str, Any] = {
 async def upload_scan(
     project_id: PathId,
     request: Request,
-    user: CuratorUser,
+    user: ProjectCurator,
     db: DatabaseDep,
     storage: StorageDep,
     settings: SettingsDep,
@@ -118,7 +128,7 @@ async def upload_scan(
 def import_scan(
     project_id: PathId,
     body: ScanImport,
-    user: CuratorUser,
+    user: ProjectCurator,
     session: SessionDep,
     storage: StorageDep,
     settings: SettingsDep,
@@ -146,7 +156,7 @@ def list_import_files(user: CuratorUser, settings: SettingsDep) -> list[ImportFi
 @router.get("/projects/{project_id}/scans", response_model=list[ScanRead], responses=NOT_FOUND)
 def list_scans(
     project_id: PathId,
-    user: AnnotatorUser,
+    user: ProjectMember,
     session: SessionDep,
     status: ScanStatus | None = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 500,
@@ -160,12 +170,12 @@ def list_scans(
 
 
 @router.get("/scans/{scan_id}", response_model=ScanDetail, responses=NOT_FOUND)
-def get_scan(scan_id: PathId, user: AnnotatorUser, session: SessionDep) -> ScanDetail:
+def get_scan(scan_id: PathId, user: ScanMember, session: SessionDep) -> ScanDetail:
     return service.to_detail(session, service.get_scan(session, scan_id=scan_id))
 
 
 @router.delete("/scans/{scan_id}", status_code=status.HTTP_204_NO_CONTENT, responses=NOT_FOUND)
-def delete_scan(scan_id: PathId, user: CuratorUser, session: SessionDep) -> None:
+def delete_scan(scan_id: PathId, user: ScanCurator, session: SessionDep) -> None:
     """Delete a scan with its label versions, artefacts, predictions and jobs."""
     service.delete_scan(session, scan_id=scan_id)
 
@@ -181,7 +191,7 @@ def delete_scan(scan_id: PathId, user: CuratorUser, session: SessionDep) -> None
 )
 def thumbnail(
     scan_id: PathId,
-    user: AnnotatorUser,
+    user: ScanMember,
     session: SessionDep,
     storage: StorageDep,
     width: Annotated[int, Query(ge=16, le=1024)] = 256,

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, status
+from typing import Annotated
 
-from ..deps import AdminUser, CuratorUser, SessionDep
+from fastapi import APIRouter, Query, status
+
+from ..deps import AdminUser, BodyCurator, SessionDep
 from ..errors import PROBLEM_RESPONSES, Problem
+from ..schemas.ids import MAX_ID
 from ..schemas.users import UserBrief, UserCreate, UserRead, UserUpdate
+from ..services import members as members_service
 from ..services import users as service
 from .params import PathId
 
@@ -29,10 +33,25 @@ def create_user(body: UserCreate, admin: AdminUser, session: SessionDep) -> User
     return UserRead.model_validate(user)
 
 
-@router.get("/assignable", response_model=list[UserBrief])
-def assignable_users(user: CuratorUser, session: SessionDep) -> list[UserBrief]:
-    """Active annotators and curators, whom review items can be assigned to (curators)."""
-    return [UserBrief.model_validate(u) for u in service.assignable_users(session)]
+@router.get("/assignable", response_model=list[UserBrief], responses={404: {"model": Problem}})
+def assignable_users(
+    user: BodyCurator,
+    session: SessionDep,
+    project_id: Annotated[
+        int | None,
+        Query(
+            ge=1,
+            le=MAX_ID,
+            description="the members of this project (default: of every "
+            "project the caller curates; admins: every active user)",
+        ),
+    ] = None,
+) -> list[UserBrief]:
+    """Active members whom review items can be assigned to (curators)."""
+    return [
+        UserBrief.model_validate(u)
+        for u in members_service.assignable_users(session, user=user, project_id=project_id)
+    ]
 
 
 @router.get("/{user_id}", response_model=UserRead, responses={404: {"model": Problem}})

@@ -9,7 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..db import Role, TokenKind
 
-UserName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.@-]{1,64}$", examples=["ana"])]
+USER_NAME_PATTERN = r"^[A-Za-z0-9_.@-]{1,64}$"
+UserName = Annotated[str, Field(pattern=USER_NAME_PATTERN, examples=["ana"])]
 Password = Annotated[str, Field(min_length=8, max_length=256, examples=["correct horse battery"])]
 
 

@@ -17,11 +17,12 @@ import sqlalchemy as sa
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
-from ..db import Job, JobStatus, JobType, Project, Scan, User, utcnow
+from ..db import Job, JobStatus, JobType, Project, Role, Scan, User, utcnow
 from ..db.session import begin_write, rows_affected
 from ..errors import Conflict, NotFound
 from ..schemas.jobs import JobCreate
 from ..settings import Settings
+from . import members as members_service
 
 _LOG_LIMIT = 200_000  # characters of log kept per job (the tail)
 SCAN_DELETED = "the scan was deleted"
@@ -91,10 +92,23 @@ def _check_refs(session: Session, body: JobCreate) -> tuple[int | None, int | No
     return project_id, scan_id
 
 
+def _check_access(session: Session, body: JobCreate, user: User) -> None:
+    payload = body.payload
+    project_id = getattr(payload, "project_id", None)
+    if project_id is not None:
+        members_service.require(session, user=user, project_id=project_id, role=Role.curator)
+    scan_ids = list(getattr(payload, "scan_ids", []))
+    scan_id = getattr(payload, "scan_id", None)
+    wanted = scan_ids + ([scan_id] if scan_id is not None else [])
+    members_service.require_scans(session, user=user, scan_ids=wanted, role=Role.curator)
+
+
 def submit_job(
     session: Session, *, body: JobCreate, user: User, settings: Settings | None = None
 ) -> Job:
-    """Insert a queued job and (with ``settings``) enqueue it."""
+    """Insert a queued job and (with ``settings``) enqueue it; ``user`` must curate the
+    project(s) it names (non-members: as if they did not exist)."""
+    _check_access(session, body, user)
     project_id, scan_id = _check_refs(session, body)
     job = new_job(
         type=JobType(body.type),
@@ -134,6 +148,7 @@ def job_file(session: Session, *, job_id: int, name: str) -> tuple[str, int]:
 def list_jobs(
     session: Session,
     *,
+    user: User,
     status: JobStatus | None = None,
     type: JobType | None = None,
     project_id: int | None = None,
@@ -143,9 +158,15 @@ def list_jobs(
     limit: int = 100,
     offset: int = 0,
 ) -> list[Job]:
-    """Newest first; ``parent_id``: the member jobs of that train job; ``top_level``: no member
+    """Jobs of ``user``'s projects, newest first (NotFound for a ``project_id`` they are not a
+    member of); ``parent_id``: the member jobs of that train job; ``top_level``: no member
     jobs."""
     q = sa.select(Job).order_by(Job.id.desc()).limit(limit).offset(offset)
+    if project_id is not None:
+        members_service.require(session, user=user, project_id=project_id)
+    visible = members_service.visible_project_ids(session, user=user)
+    if visible is not None:
+        q = q.where(Job.project_id.in_(visible))
     if status is not None:
         q = q.where(Job.status == status)
     if type is not None:

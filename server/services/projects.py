@@ -13,10 +13,11 @@ from spherelabel.projection import GridParams
 from spherelabel.schemas import ClassSchema, load_schema
 from spherelabel.stacks import resolve_all
 
-from ..db import Project, Scan, User, utcnow
+from ..db import MemberRole, Project, Scan, User, utcnow
 from ..db.session import begin_write
 from ..errors import Conflict, Invalid, NotFound
 from ..schemas.projects import ClassInfo, GuidelineRead, ProjectCreate, ProjectRead
+from . import members as members_service
 
 
 def feature_params(overrides: dict[str, Any]) -> Any:
@@ -63,6 +64,10 @@ def create_project(session: Session, *, body: ProjectCreate, user: User) -> Proj
     )
     session.add(project)
     try:
+        session.flush()
+        session.add(
+            members_service.new_membership(project=project, user=user, role=MemberRole.curator)
+        )
         session.commit()
     except IntegrityError:
         session.rollback()
@@ -77,8 +82,13 @@ def get_project(session: Session, *, project_id: int) -> Project:
     return project
 
 
-def list_projects(session: Session) -> list[Project]:
-    return list(session.scalars(sa.select(Project).order_by(Project.id)))
+def list_projects(session: Session, *, user: User) -> list[Project]:
+    """The projects ``user`` is a member of (admins: all)."""
+    q = sa.select(Project).order_by(Project.id)
+    visible = members_service.visible_project_ids(session, user=user)
+    if visible is not None:
+        q = q.where(Project.id.in_(visible))
+    return list(session.scalars(q))
 
 
 def update_project(

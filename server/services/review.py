@@ -19,6 +19,7 @@ from ..schemas.labels import AcceptRequest, Region
 from ..schemas.review import NewItem, ReviewItemRead, ReviewSort
 from ..storage import Storage
 from . import labels as labels_service
+from . import members as members_service
 from . import predictions as predictions_service
 from . import users as users_service
 
@@ -115,6 +116,7 @@ def add_items(
 def list_items(
     session: Session,
     *,
+    user: User,
     project_id: int | None,
     scan_id: int | None,
     status: ReviewStatus | None,
@@ -125,9 +127,15 @@ def list_items(
     limit: int = 50,
     offset: int = 0,
 ) -> list[ReviewItem]:
+    """Items of the projects ``user`` is a member of; NotFound for a ``project_id`` they are not."""
     q = sa.select(ReviewItem)
     if project_id is not None:
+        members_service.require(session, user=user, project_id=project_id)
         q = q.where(ReviewItem.project_id == project_id)
+    else:
+        visible = members_service.visible_project_ids(session, user=user)
+        if visible is not None:
+            q = q.where(ReviewItem.project_id.in_(visible))
     if scan_id is not None:
         q = q.where(ReviewItem.scan_id == scan_id)
     if status is not None:
@@ -182,7 +190,7 @@ def claim(session: Session, *, item_id: int, user: User) -> ReviewItem:
 def release(session: Session, *, item_id: int, user: User) -> ReviewItem:
     """Give a claimed item back to the queue (keeps no assignee)."""
     item = get_item(session, item_id=item_id)
-    _may_act(item, user)
+    _may_act(session, item, user)
     begin_write(session)
     session.execute(
         sa.update(ReviewItem)
@@ -193,11 +201,19 @@ def release(session: Session, *, item_id: int, user: User) -> ReviewItem:
     return _reload(session, item_id)
 
 
-def _may_act(item: ReviewItem, user: User) -> None:
+def _curates(session: Session, item: ReviewItem, user: User) -> bool:
+    role = members_service.effective_role(session, user=user, project_id=item.project_id)
+    return role is not None and role.allows(Role.curator)
+
+
+def _may_act(session: Session, item: ReviewItem, user: User) -> bool:
+    """Whether ``user`` curates the item's project; Forbidden unless they curate it or hold it."""
     if item.status is ReviewStatus.resolved:
         raise Conflict(f"review item {item.id} is resolved already", status="resolved")
-    if item.assignee_id != user.id and not user.role.allows(Role.curator):
+    curator = _curates(session, item, user)
+    if item.assignee_id != user.id and not curator:
         raise Forbidden(f"review item {item.id} is not claimed by {user.name!r}")
+    return curator
 
 
 def resolve(
@@ -215,8 +231,8 @@ def resolve(
     """Close an item. ``accept_pseudo`` (with ``accepted``) saves the pseudo-label inside the
     region as a new label version based on ``base_version``."""
     item = get_item(session, item_id=item_id)
-    _may_act(item, user)
-    if item.status is not ReviewStatus.claimed and not user.role.allows(Role.curator):
+    curator = _may_act(session, item, user)
+    if item.status is not ReviewStatus.claimed and not curator:
         raise Conflict(f"claim review item {item_id} before resolving it", status=item.status.value)
     if accept_pseudo and resolution is not Resolution.accepted:
         raise Invalid("accept_pseudo goes with resolution 'accepted'")
@@ -262,10 +278,16 @@ def resolve(
 
 
 def assign(session: Session, *, item_id: int, user_id: int | None) -> ReviewItem:
-    """Hand an open item to someone (it stays open until they claim it); None unassigns."""
+    """Hand an open item to a member of its project (it stays open until they claim it); None
+    unassigns."""
     item = get_item(session, item_id=item_id)
     if user_id is not None:
-        users_service.get_user(session, user_id=user_id)
+        assignee = users_service.get_user(session, user_id=user_id)
+        if not members_service.is_member(session, user_id=user_id, project_id=item.project_id):
+            raise Invalid(
+                f"{assignee.name!r} is not a member of project {item.project_id}: add them first",
+                code="not_a_member",
+            )
     if item.status is ReviewStatus.resolved:
         raise Conflict(f"review item {item_id} is resolved already", status="resolved")
     begin_write(session)

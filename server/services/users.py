@@ -37,16 +37,6 @@ def list_users(session: Session) -> list[User]:
     return list(session.scalars(sa.select(User).order_by(User.id)))
 
 
-def assignable_users(session: Session) -> list[User]:
-    return list(
-        session.scalars(
-            sa.select(User)
-            .where(User.active.is_(True), User.role.in_([Role.annotator, Role.curator]))
-            .order_by(User.name)
-        )
-    )
-
-
 def update_user(
     session: Session,
     *,

@@ -100,9 +100,17 @@ def make_account(database: Database, settings: Settings, role: Role) -> Account:
         return Account(user.id, user.name, role, password, token)
 
 
+TEAMS: dict[int, list[Account]] = {}
+"""Per app (``id(client.app)``): the session's standard accounts. ``new_project`` makes them
+members of every project it creates (one team sharing the server); the membership tests make
+projects without them and their own outsiders."""
+
+
 @pytest.fixture(scope="session")
-def accounts(database: Database, settings: Settings) -> dict[Role, Account]:
-    return {role: make_account(database, settings, role) for role in Role}
+def accounts(client: TestClient, database: Database, settings: Settings) -> dict[Role, Account]:
+    made = {role: make_account(database, settings, role) for role in Role}
+    TEAMS[id(client.app)] = list(made.values())
+    return made
 
 
 @pytest.fixture(scope="session")
@@ -161,7 +169,25 @@ def synthetic_ply(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def new_project(client: TestClient, curator: Account, **extra: object) -> dict[str, object]:
+def add_member(
+    client: TestClient, curator: Account, project_id: int, member: Account, role: str | None = None
+) -> None:
+    """Make ``member`` a member of the project (default role: their global one, admins as
+    curators)."""
+    role = role or ("annotator" if member.role is Role.annotator else "curator")
+    r = client.post(
+        f"/api/v1/projects/{project_id}/members",
+        json={"user": member.name, "role": role},
+        headers=curator.headers,
+    )
+    assert r.status_code == 200, r.text
+
+
+def new_project(
+    client: TestClient, curator: Account, *, team: bool = True, **extra: object
+) -> dict[str, object]:
+    """A project made by ``curator`` (its curator member); with ``team`` the session's standard
+    accounts are members too."""
     body = {
         "name": unique("proj"),
         "grid": TEST_GRID,
@@ -171,7 +197,11 @@ def new_project(client: TestClient, curator: Account, **extra: object) -> dict[s
     }
     r = client.post("/api/v1/projects", json=body, headers=curator.headers)
     assert r.status_code == 201, r.text
-    return dict(r.json())
+    project = dict(r.json())
+    for member in TEAMS.get(id(client.app), []) if team else []:
+        if member.id != curator.id and member.role is not Role.admin:
+            add_member(client, curator, int(project["id"]), member)
+    return project
 
 
 def upload(

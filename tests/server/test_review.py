@@ -13,7 +13,7 @@ from server.services import models as models_service
 from server.services import predictions as predictions_service
 from workers.ingest import run_ingest
 
-from .conftest import Account, make_account, new_project, upload
+from .conftest import Account, add_member, make_account, new_project, upload
 
 
 def ready_scan(client: TestClient, curator: Account, path: Path) -> dict[str, object]:
@@ -61,6 +61,7 @@ def test_queue_sorted_filtered_claimed_once(
     assert [i["score"] for i in q] == [0.5, 0.9]
     top = made[1]["id"]
     other = make_account(database, settings, Role.annotator)  # type: ignore[arg-type]
+    add_member(client, curator, int(scan["project_id"]), other)  # type: ignore[arg-type]
     codes: list[int] = []
 
     def claim(who: Account) -> None:
@@ -123,6 +124,11 @@ def test_assign_release_and_resolve_with_pseudo_label(
         f"/api/v1/review/{item['id']}/assign", json={"user_id": other.id}, headers=annotator.headers
     )
     assert r.status_code == 403
+    r = client.post(
+        f"/api/v1/review/{item['id']}/assign", json={"user_id": other.id}, headers=curator.headers
+    )
+    assert r.status_code == 422 and r.json()["code"] == "not_a_member"  # members only
+    add_member(client, curator, int(scan["project_id"]), other)  # type: ignore[arg-type]
     r = client.post(
         f"/api/v1/review/{item['id']}/assign", json={"user_id": other.id}, headers=curator.headers
     )
@@ -216,8 +222,14 @@ def test_majority_class_filter_and_assignable_users(
         "/api/v1/review", params={"scan_id": sid, "class_id": 4}, headers=annotator.headers
     ).json()
     assert [i["id"] for i in only4] == [made[5]["id"]]
-    r = client.get("/api/v1/users/assignable", headers=annotator.headers)
-    assert r.status_code == 403
-    people = client.get("/api/v1/users/assignable", headers=curator.headers).json()
-    roles = {p["role"] for p in people}
-    assert annotator.id in [p["id"] for p in people] and roles <= {"annotator", "curator"}
+    r = client.get(
+        "/api/v1/users/assignable", params={"project_id": pid}, headers=annotator.headers
+    )
+    assert r.status_code == 403  # an annotator member
+    assert client.get("/api/v1/users/assignable", headers=annotator.headers).json() == []
+    people = client.get(
+        "/api/v1/users/assignable", params={"project_id": pid}, headers=curator.headers
+    ).json()
+    assert sorted(p["id"] for p in people) == sorted([annotator.id, curator.id])  # the members
+    everywhere = client.get("/api/v1/users/assignable", headers=curator.headers).json()
+    assert {annotator.id, curator.id} <= {p["id"] for p in everywhere}

@@ -1,5 +1,6 @@
 """Walks every operation of the OpenAPI: 401 without a token, 403 for a role below the one it
-documents (``x-required-role``), and the documented role gets past the guard."""
+documents (``x-required-role``; for ``x-project-scoped`` operations the role in the project,
+walked in test_membership.py), and the documented role gets past the guard."""
 
 from __future__ import annotations
 
@@ -65,8 +66,8 @@ def test_a_lower_role_is_403_and_the_documented_role_passes(
 ) -> None:
     checked = 0
     for method, path, op in operations(client):
-        if op.get("x-required-role") != needed.value:
-            continue
+        if op.get("x-required-role") != needed.value or op.get("x-project-scoped"):
+            continue  # a project role is checked in a project: see test_membership.py
         low = call(client, method, path, accounts[BELOW[needed]].headers)
         assert low.status_code == 403, (method, path, low.status_code, low.text[:200])
         assert low.json()["code"] == "forbidden" and needed.value in low.json()["detail"]
@@ -74,7 +75,7 @@ def test_a_lower_role_is_403_and_the_documented_role_passes(
         assert ok.status_code not in (401, 403), (method, path, ok.text[:200])
         assert ok.status_code < 500, (method, path, ok.text[:200])
         checked += 1
-    assert checked >= 3
+    assert checked >= 2  # creating projects, listing import files (the rest are per project)
 
 
 def test_annotator_operations_pass_the_guard_for_an_annotator(

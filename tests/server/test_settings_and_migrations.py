@@ -21,7 +21,7 @@ from server.settings import Settings
 
 from .conftest import BACKENDS, fresh_database
 
-HEAD = "0003"
+HEAD = "0004"
 
 
 def test_settings_come_from_prefixed_environment(
@@ -148,6 +148,56 @@ def test_migration_0003_gives_existing_projects_the_papers_review_map(
             command.downgrade(alembic_config(engine), "0002")
             with engine.connect() as conn:
                 assert conn.execute(sa.text("SELECT name FROM projects")).scalar() == "p"
+        finally:
+            engine.dispose()
+
+
+@pytest.mark.parametrize("kind", BACKENDS)
+def test_migration_0004_makes_existing_users_members_of_existing_projects(
+    kind: str, tmp_path: Path
+) -> None:
+    """0003 with users and projects -> 0004: everyone is a member of everything with their
+    global role (admins as curators), so nothing breaks on upgrade; and 0004 downgrades."""
+    with fresh_database(kind, tmp_path) as url:
+        engine = create_db_engine(url)
+        try:
+            upgrade(engine, "0003")
+            with engine.begin() as conn:
+                _insert_project(conn)
+                conn.execute(sa.text(
+                    "INSERT INTO projects (id, name, description, class_schema, grid, features, "
+                    "maps, created_at, review_map) VALUES (2, 'q', '', '{}', '{}', '{}', '{}', :t,"
+                    " 'entropy')"
+                ), {"t": utcnow()})  # fmt: skip
+                for uid, name, role in [(1, "ana", "annotator"), (2, "cy", "curator"),
+                                        (3, "root", "admin")]:  # fmt: skip
+                    conn.execute(sa.text(
+                        "INSERT INTO users (id, name, role, active, created_at) VALUES "
+                        "(:id, :name, :role, true, :t)"
+                    ), {"id": uid, "name": name, "role": role, "t": utcnow()})  # fmt: skip
+            upgrade(engine, "0004")
+            with engine.begin() as conn:
+                rows = conn.execute(sa.text(
+                    "SELECT project_id, user_id, role FROM project_members "
+                    "ORDER BY project_id, user_id"
+                )).all()  # fmt: skip
+                roles = {1: "annotator", 2: "curator", 3: "curator"}
+                assert [tuple(r) for r in rows] == [(p, u, roles[u]) for p in (1, 2) for u in roles]
+                stamp = conn.execute(sa.text("SELECT created_at FROM project_members")).first()
+                assert stamp is not None and stamp[0] is not None
+                with pytest.raises(sa.exc.IntegrityError):  # one membership per user and project
+                    conn.execute(sa.text(
+                        "INSERT INTO project_members (project_id, user_id, role, created_at) "
+                        "VALUES (1, 1, 'curator', :t)"
+                    ), {"t": utcnow()})  # fmt: skip
+            with engine.begin() as conn:
+                conn.execute(sa.text("DELETE FROM projects WHERE id = 2"))  # cascades
+                left = conn.execute(sa.text("SELECT count(*) FROM project_members")).scalar()
+                assert left == 3
+            command.downgrade(alembic_config(engine), "0003")
+            assert "project_members" not in sa.inspect(engine).get_table_names()
+            upgrade(engine)
+            assert current_revision(engine) == HEAD
         finally:
             engine.dispose()
 
