@@ -31,6 +31,8 @@ export class OfflineError extends Error {}
 /** @typedef {{name:string,kind:"stack"|"channel"|"map"|"ground_truth"|"prediction",channels:string[],png:string|null,npy:string|null}} LayerInfo */
 /** @typedef {{id:number,type:string,status:string,progress:number,message:string,payload:any,result:any,error:string|null,project_id:number|null,scan_id:number|null,created_at:string,started_at:string|null,finished_at:string|null}} Job */
 /** @typedef {{id:number,project_id:number,version:number,name:string,status:string,metrics:any,members:any[],job_id:number|null,created_at:string}} ModelVersion */
+/** @typedef {"annotator"|"curator"} MemberRole */
+/** @typedef {{user_id:number,user:string,role:MemberRole,global_role:string,active:boolean,created_at:string}} Member */
 /** @typedef {{row0:number,col0:number,row1:number,col1:number}} Region half-open [row0,row1)×[col0,col1); col1 may pass W */
 /** @typedef {{id:number,project_id:number,scan_id:number,model_version_id:number|null,region:Region,score:number,status:string,resolution:string|null,assignee_id:number|null,label_version:number|null,note:string}} ReviewItem */
 
@@ -106,6 +108,26 @@ export const project = (id) => json(`/projects/${id}`);
 export const updateProject = (id, body) => json(`/projects/${id}`, { method: "PATCH", json: body });
 /** @param {number} projectId @returns {Promise<Scan[]>} */
 export const scans = (projectId) => json(`/projects/${projectId}/scans`);
+
+// -- project members --------------------------------------------------------------------------
+/** @param {number} projectId @returns {Promise<Member[]>} */
+export const members = (projectId) => json(`/projects/${projectId}/members`);
+/**
+ * Add a member, or change a member's role (curators of the project, admins).
+ * @param {number} projectId @param {string} user @param {MemberRole} role @returns {Promise<Member>}
+ */
+export const addMember = (projectId, user, role) => json(`/projects/${projectId}/members`, { method: "POST", json: { user, role } });
+/** @param {number} projectId @param {string} user a 409 for the last curator */
+export const removeMember = (projectId, user) => json(`/projects/${projectId}/members/${encodeURIComponent(user)}`, { method: "DELETE" });
+/**
+ * The caller's role in a project: "admin" for admins, the member role, or null (not a member).
+ * @param {{id:number,role:string}} me @param {Member[]} list @returns {"admin"|MemberRole|null}
+ */
+export function projectRole(me, list) {
+  if (me.role === "admin") return "admin";
+  const mine = list.find((m) => m.user_id === me.id);
+  return mine ? mine.role : null;
+}
 /** @param {number} id @returns {Promise<Scan>} */
 export const scan = (id) => json(`/scans/${id}`);
 
@@ -222,8 +244,6 @@ export const resolveReview = (itemId, body, baseVersion) => json(`/review/${item
 });
 /** @param {number} itemId @param {number|null} userId @returns {Promise<ReviewItem>} */
 export const assignReview = (itemId, userId) => json(`/review/${itemId}/assign`, { method: "POST", json: { user_id: userId } });
-/** @returns {Promise<Array<{id:number,name:string,role:string}>>} */
-export const users = () => json("/users");
 
 // -- jobs and models --------------------------------------------------------------------------
 /** @param {Record<string, string|number>} [filters] @returns {Promise<Job[]>} */

@@ -24,7 +24,15 @@ ROOT = Path(__file__).resolve().parents[2]
 # scripts/screenshots.py takes of the real demo. Set the variable to keep them somewhere.
 SCREENSHOTS = Path(os.environ.get("SPHERELABEL_SCREENSHOT_DIR", "/tmp/spherelabel-e2e-screenshots"))
 PASSWORD = "correct horse battery"
-USERS = {"ana": "annotator", "bob": "annotator", "cora": "curator", "root": "admin"}
+USERS = {
+    "ana": "annotator",
+    "bob": "annotator",
+    "cora": "curator",
+    "root": "admin",
+    "dan": "annotator",  # not a member until test_members adds him
+    "eve": "annotator",  # never a member: sees no project
+}
+MEMBERS = {"ana": "annotator", "bob": "annotator"}  # of the seeded project, besides cora
 GRID = {"step_v_deg": 1.0, "step_h_deg": 1.0}  # 135 x 360: ingest in seconds
 FEATURES = {"radius": 0.5, "max_neighbors": 20}
 
@@ -224,6 +232,16 @@ def _seed(server: LiveServer, tokens: dict[str, str], tmp: Path) -> Seeded:
     )
     assert status == 201, data
     seeded.project = json.loads(data)
+    for user, role in MEMBERS.items():  # cora made the project: she is its curator
+        member = json.dumps({"user": user, "role": role}).encode()
+        status, _, data = seeded.api(
+            "cora",
+            "POST",
+            f"/projects/{seeded.project['id']}/members",
+            member,
+            {"Content-Type": "application/json"},
+        )
+        assert status == 200, data
     ply = tmp / "plot-01.ply"
     write_scan(toy_scan(), ply)
     status, _, data = seeded.api(

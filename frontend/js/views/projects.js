@@ -1,12 +1,14 @@
 // @ts-check
 /**
  * Projects and their scans: progress per scan (labelled %, verified %, mean uncertainty), a
- * thumbnail, the ingest state while a scan is being processed (refreshed until it is ready).
+ * thumbnail, the ingest state while a scan is being processed (refreshed until it is ready); the
+ * project's members (managed by its curators).
  */
 
 import * as api from "../api.js";
 import { errorText, h, progressBar } from "../dom.js";
 import { setViewShortcuts } from "../keys.js";
+import { membersPanel } from "./members.js";
 
 const CURRENT_PROJECT = "spherelabel.project";
 
@@ -73,7 +75,7 @@ export async function mount(root, { id }) {
   const table = h("tbody");
   const section = h("section", { class: "scans" });
   root.append(h("div", { class: "page projects-page" },
-    h("aside", {}, h("h2", {}, "Projects"), list.length ? cards : h("p", { class: "muted" }, "No projects yet: create one through the API or `spherelabel demo`.")),
+    h("aside", {}, h("h2", {}, "Projects"), list.length ? cards : h("p", { class: "muted" }, "No projects yet: create one through the API or `spherelabel demo`, or ask a project's curator to add you.")),
     section));
   if (!proj) return;
 
@@ -86,7 +88,8 @@ export async function mount(root, { id }) {
       h("thead", {}, h("tr", {}, h("th", {}, ""), h("th", {}, "Scan"), h("th", {}, "Status"), h("th", {}, "Labelled"),
         h("th", {}, "Verified"), h("th", { title: "Mean mutual information of the latest prediction" }, "Mean uncertainty"),
         h("th", {}, "Version"))),
-      table)].filter((x) => x !== null));
+      table),
+    membersPanel(proj, await api.me())].filter((x) => x !== null));
 
   async function refresh() {
     /** @type {api.Scan[]} */

@@ -108,11 +108,11 @@ export async function mount(root, { id }) {
     return;
   }
   rememberProject(project.id);
-  const [scans, me] = await Promise.all([api.scans(project.id), api.me()]);
-  const curator = me.role === "curator" || me.role === "admin";
-  /** @type {Array<{id:number,name:string}>} */
-  let people = [];
-  if (me.role === "admin") { try { people = await api.users(); } catch { people = []; } }
+  const [scans, me, members] = await Promise.all([api.scans(project.id), api.me(), api.members(project.id)]);
+  const role = api.projectRole(me, members);  // the role in this project decides
+  const curator = role === "curator" || role === "admin";
+  /** @type {Array<{id:number,name:string}>} only members are assigned work */
+  const people = curator ? members.filter((m) => m.active).map((m) => ({ id: m.user_id, name: m.user })) : [];
   const scanById = new Map(scans.map((s) => [s.id, s]));
   const classes = project.classes;
   const reviewMap = REVIEW_MAPS[project.review_map] ?? REVIEW_MAPS.mutual_info;
@@ -306,7 +306,7 @@ export async function mount(root, { id }) {
     { keys: ["s"], label: "Skip", group: "Review", run: () => { const it = current(); if (it) act("skip", it); } },
     { keys: ["g"], label: "Assign (focus the assignee list)", group: "Review", run: () => {
       const el = /** @type {HTMLSelectElement|null} */ (list.querySelectorAll("li.item")[selected]?.querySelector("select.assign"));
-      if (el) el.focus(); else toast("Assigning needs the admin role (the user list)");
+      if (el) el.focus(); else toast("Assigning needs the curator role in this project");
     } },
     { keys: ["r"], label: "Refresh", group: "Review", run: () => refresh() },
   ]);
