@@ -64,7 +64,9 @@ REST API of SphereLabel: projects, scans, feature layers, label versions, the un
 queue, jobs, model versions and exports. Authenticate with `POST /api/v1/auth/login` (form fields
 `username`, `password`) and send `Authorization: Bearer <token>`; long-lived tokens for batch
 use come from `POST /api/v1/auth/tokens`. Every operation lists the role it needs
-(`x-required-role`): annotator < curator < admin. Errors are JSON `{"detail": ..., "code": ...}`.
+(`x-required-role`): annotator < curator < admin; for `x-project-scoped` operations it is the role
+in the project (members only: others get 404, admins pass). Errors are JSON
+`{"detail": ..., "code": ...}`.
 """
 
 

@@ -140,13 +140,9 @@ require_annotator = _role_guard(Role.annotator)
 require_curator = _role_guard(Role.curator)
 require_admin = _role_guard(Role.admin)
 
-require_annotator_stream = _role_guard(Role.annotator, get_stream_user)
-
 AnnotatorUser = Annotated[User, Depends(require_annotator)]
 CuratorUser = Annotated[User, Depends(require_curator)]
 AdminUser = Annotated[User, Depends(require_admin)]
-StreamUser = Annotated[User, Depends(require_annotator_stream)]
-"""An annotator authenticated by header or ``?access_token=`` (Server-Sent Events only)."""
 
 
 def _project_guard(
@@ -193,6 +189,8 @@ ScanCurator = Annotated[User, Depends(_project_guard("scan", Role.curator))]
 JobMember = Annotated[User, Depends(_project_guard("job", Role.annotator))]
 JobCurator = Annotated[User, Depends(_project_guard("job", Role.curator))]
 JobStreamMember = Annotated[User, Depends(_project_guard("job", Role.annotator, get_stream_user))]
+"""A member of the job's project authenticated by header or ``?access_token=`` (Server-Sent
+Events only)."""
 ItemMember = Annotated[User, Depends(_project_guard("item", Role.annotator))]
 ItemCurator = Annotated[User, Depends(_project_guard("item", Role.curator))]
 ModelMember = Annotated[User, Depends(_project_guard("model", Role.annotator))]
