@@ -106,21 +106,13 @@ def get_current_user(session: SessionDep, settings: SettingsDep, token: TokenDep
 CurrentUser = Annotated[User, Depends(get_current_user)]
 
 
-def get_stream_user(
-    session: SessionDep,
-    settings: SettingsDep,
-    token: TokenDep,
-    access_token: Annotated[
-        str | None,
-        Query(description="for EventSource, which cannot send headers: the bearer token"),
-    ] = None,
-) -> User:
-    return user_for_token(session, settings, token or access_token)
+AccessToken = Annotated[
+    str | None,
+    Query(description="for EventSource, which cannot send headers: the bearer token"),
+]
 
 
-def _role_guard(
-    role: Role, source: Callable[..., User] = get_current_user
-) -> Callable[[User], Coroutine[None, None, User]]:
+def _role_guard(role: Role) -> Callable[[User], Coroutine[None, None, User]]:
     async def guard(user: User) -> User:
         if not user.role.allows(role):
             raise Forbidden(
@@ -130,7 +122,7 @@ def _role_guard(
         return user
 
     # a real object, not a string: FastAPI resolves string annotations in module globals only
-    guard.__annotations__ = {"user": Annotated[User, Depends(source)], "return": User}
+    guard.__annotations__ = {"user": Annotated[User, Depends(get_current_user)], "return": User}
     guard.__name__ = f"require_{role.value}"
     guard.required_role = role  # type: ignore[attr-defined]
     return guard
@@ -146,33 +138,37 @@ AdminUser = Annotated[User, Depends(require_admin)]
 
 
 def _project_guard(
-    scope: members_service.Scope | None,
-    role: Role,
-    source: Callable[..., User] = get_current_user,
+    scope: members_service.Scope | None, role: Role, *, stream: bool = False
 ) -> Callable[..., User]:
-    """A dependency that resolves the project of the path's ``<scope>_id`` and checks the user's
-    role there (404 for a non-member, 403 below ``role``; admins pass). With ``scope`` None it
+    """A dependency that authenticates (header, or with ``stream`` also ``?access_token=``),
+    resolves the project of the path's ``<scope>_id`` and checks the user's role there (404 for a
+    non-member, 403 below ``role``; admins pass), in one thread-pool hop. With ``scope`` None it
     only authenticates: the route names the project in its body and calls
     ``members_service.require`` itself (``BodyCurator``)."""
     param = f"{scope}_id"
 
-    def guard(session: Session, user: User, **ident: int) -> User:
+    def guard(session: Session, settings: Settings, token: str | None, **extra: Any) -> User:
+        user = user_for_token(session, settings, token or extra.get("access_token"))
         if scope is not None:
             members_service.require_for(
-                session, user=user, scope=scope, ident=ident[param], role=role
+                session, user=user, scope=scope, ident=extra[param], role=role
             )
             session.commit()  # end the read: a long poll or an upload holds no snapshot
         return user
 
+    keyword = inspect.Parameter.KEYWORD_ONLY
     params = [
-        inspect.Parameter("session", inspect.Parameter.KEYWORD_ONLY, annotation=SessionDep),
-        inspect.Parameter(
-            "user", inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[User, Depends(source)]
-        ),
+        inspect.Parameter("session", keyword, annotation=SessionDep),
+        inspect.Parameter("settings", keyword, annotation=SettingsDep),
+        inspect.Parameter("token", keyword, annotation=TokenDep),
     ]
+    if stream:
+        params.append(
+            inspect.Parameter("access_token", keyword, annotation=AccessToken, default=None)
+        )
     if scope is not None:
         path_id: Any = Annotated[int, Path(ge=1, le=MAX_ID)]
-        params.append(inspect.Parameter(param, inspect.Parameter.KEYWORD_ONLY, annotation=path_id))
+        params.append(inspect.Parameter(param, keyword, annotation=path_id))
     guard.__signature__ = inspect.Signature(params, return_annotation=User)  # type: ignore[attr-defined]
     guard.__name__ = f"require_{role.value}_in_{scope or 'body'}_project"
     guard.required_role = role  # type: ignore[attr-defined]
@@ -188,7 +184,7 @@ ScanMember = Annotated[User, Depends(_project_guard("scan", Role.annotator))]
 ScanCurator = Annotated[User, Depends(_project_guard("scan", Role.curator))]
 JobMember = Annotated[User, Depends(_project_guard("job", Role.annotator))]
 JobCurator = Annotated[User, Depends(_project_guard("job", Role.curator))]
-JobStreamMember = Annotated[User, Depends(_project_guard("job", Role.annotator, get_stream_user))]
+JobStreamMember = Annotated[User, Depends(_project_guard("job", Role.annotator, stream=True))]
 """A member of the job's project authenticated by header or ``?access_token=`` (Server-Sent
 Events only)."""
 ItemMember = Annotated[User, Depends(_project_guard("item", Role.annotator))]

@@ -110,7 +110,7 @@ export function renderMarkdown(markdown) {
  * The guideline panel of project ``projectId`` into ``holder`` (a <details> the view placed).
  * @param {HTMLDetailsElement} holder
  * @param {number} projectId
- * @param {{role: string}} user
+ * @param {{role: string}} user the role in the project ("curator" and "admin" edit)
  */
 export async function mountGuideline(holder, projectId, user) {
   const path = `/projects/${projectId}/guideline`;

@@ -44,7 +44,7 @@ export async function mount(root, { id, query }) {
   const scan = await api.scan(id);
   if (scan.status !== "ready" || !scan.height || !scan.width) throw new Error(`scan ${scan.name} is ${scan.status}: wait for its ingest`);
   const H = scan.height, W = scan.width;
-  const [project, layers, user] = await Promise.all([api.project(scan.project_id), ScanLayers.open(id, H, W), api.me()]);
+  const [project, layers, user, members] = await Promise.all([api.project(scan.project_id), ScanLayers.open(id, H, W), api.me(), api.members(scan.project_id)]);
   const classes = project.classes;
   const palette = classes.filter((c) => c.id !== project.void);
   const className = (/** @type {number} */ v) => v === UNLABELLED ? "unlabelled" : (classes.find((c) => c.id === v)?.name ?? `class ${v}`);
@@ -99,7 +99,7 @@ export async function mount(root, { id, query }) {
   const reviewId = query.get("review");
   const reviewBox = h("section", { class: "panel-box", hidden: !reviewId });
   const guidelineBox = h("details", { class: "panel-box guideline" });
-  mountGuideline(guidelineBox, project.id, user).catch((e) => toast(`Guideline: ${errorText(e)}`, "error"));
+  mountGuideline(guidelineBox, project.id, { role: api.projectRole(user, members) || "" })  // the role in this project.catch((e) => toast(`Guideline: ${errorText(e)}`, "error"));
 
   root.append(h("div", { class: "annotate" },
     h("div", { class: "toolbar", role: "toolbar", "aria-label": "Tools" },
