@@ -19,7 +19,7 @@ from starlette.types import Scope
 
 from .db.migrate import upgrade
 from .db.session import Database
-from .deps import API_PREFIX
+from .deps import API_PREFIX, project_guard
 from .errors import install_handlers
 from .limits import BodyLimit
 from .routes import (
@@ -70,11 +70,12 @@ in the project (members only: others get 404, admins pass). Errors are JSON
 """
 
 
-def _role_guard(dependant: Dependant) -> object | None:
+def _required_role(dependant: Dependant) -> str | None:
     for dep in dependant.dependencies:
-        if getattr(dep.call, "required_role", None) is not None:
-            return dep.call
-        found = _role_guard(dep)
+        role = getattr(dep.call, "required_role", None)
+        if role is not None:
+            return str(role.value)
+        found = _required_role(dep)
         if found:
             return found
     return None
@@ -83,17 +84,15 @@ def _role_guard(dependant: Dependant) -> object | None:
 def _document_roles(router: APIRouter) -> None:
     for route in router.routes:
         if isinstance(route, APIRoute):
-            guard = _role_guard(route.dependant)
-            if guard is None or "x-required-role" in (route.openapi_extra or {}):  # once
-                continue
-            role = str(guard.required_role.value)  # type: ignore[attr-defined]
-            extra: dict[str, object] = {"x-required-role": role}
-            where = ""
-            if getattr(guard, "project_scoped", False):
-                extra["x-project-scoped"] = True
-                where = " in the project (admins: everywhere; non-members get 404)"
-            route.openapi_extra = {**(route.openapi_extra or {}), **extra}
-            route.description = f"{route.description}\n\nRequires role **{role}**{where}.".strip()
+            role = _required_role(route.dependant)
+            if role and "x-required-role" not in (route.openapi_extra or {}):  # once per process
+                scoped = project_guard(route.dependant) is not None
+                extra = {"x-required-role": role, **({"x-project-scoped": True} if scoped else {})}
+                where = " in the project (admins: every project; non-members get 404)"
+                route.openapi_extra = {**(route.openapi_extra or {}), **extra}
+                route.description = (
+                    f"{route.description}\n\nRequires role **{role}**{where if scoped else ''}."
+                ).strip()
 
 
 class FrontendFiles(StaticFiles):

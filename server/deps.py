@@ -5,8 +5,8 @@ project guards (``ProjectMember``, ``ProjectCurator``, ``ScanMember``, ... ``Bod
 The app factory puts the settings, the database and the storage on ``app.state``; nothing here is
 created at import. Each role guard carries ``required_role`` so the OpenAPI
 (``x-required-role``) and the route-walk test can tell what every operation needs; the project
-guards also carry ``project_scoped`` (``x-project-scoped``): their role is the one the user has in
-the project the path names (see ``services.members``).
+guards also carry ``scope`` (``x-project-scoped``): their role is the one the user has in the
+project the path names (see ``services.members``).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from typing import Annotated, Any
 
 import sqlalchemy as sa
 from fastapi import Depends, Path, Query, Request
+from fastapi.dependencies.models import Dependant
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
@@ -172,8 +173,20 @@ def _project_guard(
     guard.__signature__ = inspect.Signature(params, return_annotation=User)  # type: ignore[attr-defined]
     guard.__name__ = f"require_{role.value}_in_{scope or 'body'}_project"
     guard.required_role = role  # type: ignore[attr-defined]
-    guard.project_scoped = True  # type: ignore[attr-defined]
+    guard.scope = scope  # type: ignore[attr-defined]
     return guard
+
+
+def project_guard(dependant: Dependant) -> Callable[..., User] | None:
+    """The project guard among an operation's dependencies (it carries ``required_role`` and
+    ``scope``: which path id names the project, None for one named in the body), or None."""
+    for dep in dependant.dependencies:
+        if dep.call is not None and hasattr(dep.call, "scope"):
+            return dep.call
+        found = project_guard(dep)
+        if found:
+            return found
+    return None
 
 
 ProjectMember = Annotated[User, Depends(_project_guard("project", Role.annotator))]
