@@ -96,14 +96,6 @@ def require_for(
     return project_id, have
 
 
-def require_all(
-    session: Session, *, user: User, project_ids: Sequence[int], role: Role = Role.annotator
-) -> None:
-    """``require`` for each of several projects (the scans of one export job may span some)."""
-    for project_id in sorted(set(project_ids)):
-        require(session, user=user, project_id=project_id, role=role)
-
-
 def require_scans(
     session: Session, *, user: User, scan_ids: Sequence[int], role: Role = Role.annotator
 ) -> None:
@@ -225,12 +217,19 @@ def _curators(session: Session, project_id: int) -> int:
     )
 
 
+def _lock_members(session: Session, project_id: int) -> None:
+    """Serialise membership changes of one project (two curators demoting each other at once
+    must leave one): BEGIN IMMEDIATE on SQLite, the project row locked on PostgreSQL."""
+    begin_write(session)
+    session.execute(sa.select(Project.id).where(Project.id == project_id).with_for_update())
+
+
 def add_member(
     session: Session, *, project_id: int, user_name: str, role: MemberRole
 ) -> MemberRead:
     """Add ``user_name`` with ``role``, or change the role of a member (409 when that would
     leave the project without a curator)."""
-    begin_write(session)
+    _lock_members(session, project_id)
     user = _user_named(session, user_name, Invalid)
     member = session.scalar(
         sa.select(ProjectMember).where(
@@ -255,7 +254,7 @@ def add_member(
 
 def remove_member(session: Session, *, project_id: int, user_name: str) -> None:
     """Remove a member; 409 for the project's last curator, 404 for a non-member."""
-    begin_write(session)
+    _lock_members(session, project_id)
     user = _user_named(session, user_name, NotFound)
     member = session.scalar(
         sa.select(ProjectMember).where(

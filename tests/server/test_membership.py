@@ -11,6 +11,7 @@ Runs on both backends (the ``client`` fixture is parametrised).
 from __future__ import annotations
 
 import re
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -387,3 +388,35 @@ def test_removing_a_member_returns_their_review_items(
     )
     back = client.get(f"{API}/review/{item['id']}", headers=curator.headers).json()
     assert back["status"] == "open" and back["assignee_id"] is None
+
+
+def test_two_curators_demoting_each_other_at_once_leave_one(
+    client: TestClient, curator: Account
+) -> None:
+    """Membership changes of a project are serialised: of two concurrent demotions of the only
+    two curators one wins, the other is a 409 (on PostgreSQL too: the project row is locked)."""
+    state = client.app.state  # type: ignore[attr-defined]
+    other = make_account(state.db, state.settings, Role.curator)
+    pid = int(new_project(client, curator, team=False)["id"])  # type: ignore[arg-type]
+    add_member(client, curator, pid, other, "curator")
+    url = f"{API}/projects/{pid}/members"
+
+    def demote(who: Account, target: Account, codes: list[int]) -> None:
+        body = {"user": target.name, "role": "annotator"}
+        codes.append(client.post(url, json=body, headers=who.headers).status_code)
+
+    for _ in range(3):
+        codes: list[int] = []
+        pairs = [(curator, other, codes), (other, curator, codes)]
+        threads = [threading.Thread(target=demote, args=p) for p in pairs]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        roles = {m["user"]: m["role"] for m in client.get(url, headers=curator.headers).json()}
+        assert list(roles.values()).count("curator") == 1, (codes, roles)
+        assert sorted(codes) in ([200, 403], [200, 409]), codes  # the loser is no curator now
+        admin_headers = make_account(state.db, state.settings, Role.admin).headers
+        for who in (curator, other):  # both curators again for the next round
+            r = client.post(url, json={"user": who.name, "role": "curator"}, headers=admin_headers)
+            assert r.status_code == 200
