@@ -19,7 +19,7 @@ from starlette.types import Scope
 
 from .db.migrate import upgrade
 from .db.session import Database
-from .deps import API_PREFIX
+from .deps import API_PREFIX, project_guard
 from .errors import install_handlers
 from .limits import BodyLimit
 from .routes import (
@@ -31,6 +31,7 @@ from .routes import (
     jobs,
     labels,
     layers,
+    members,
     models,
     projects,
     review,
@@ -46,6 +47,7 @@ ROUTERS = [
     auth.router,
     users.router,
     projects.router,
+    members.router,
     scans.router,
     labels.router,
     events.router,
@@ -62,7 +64,9 @@ REST API of SphereLabel: projects, scans, feature layers, label versions, the un
 queue, jobs, model versions and exports. Authenticate with `POST /api/v1/auth/login` (form fields
 `username`, `password`) and send `Authorization: Bearer <token>`; long-lived tokens for batch
 use come from `POST /api/v1/auth/tokens`. Every operation lists the role it needs
-(`x-required-role`): annotator < curator < admin. Errors are JSON `{"detail": ..., "code": ...}`.
+(`x-required-role`): annotator < curator < admin; for `x-project-scoped` operations it is the role
+in the project (members only: others get 404, admins pass). Errors are JSON
+`{"detail": ..., "code": ...}`.
 """
 
 
@@ -82,8 +86,13 @@ def _document_roles(router: APIRouter) -> None:
         if isinstance(route, APIRoute):
             role = _required_role(route.dependant)
             if role and "x-required-role" not in (route.openapi_extra or {}):  # once per process
-                route.openapi_extra = {**(route.openapi_extra or {}), "x-required-role": role}
-                route.description = f"{route.description}\n\nRequires role **{role}**.".strip()
+                scoped = project_guard(route.dependant) is not None
+                extra = {"x-required-role": role, **({"x-project-scoped": True} if scoped else {})}
+                where = " in the project (admins: every project; non-members get 404)"
+                route.openapi_extra = {**(route.openapi_extra or {}), **extra}
+                route.description = (
+                    f"{route.description}\n\nRequires role **{role}**{where if scoped else ''}."
+                ).strip()
 
 
 class FrontendFiles(StaticFiles):

@@ -1,19 +1,24 @@
 """FastAPI dependencies, as ``Annotated`` aliases: ``SessionDep``, ``SettingsDep``, ``StorageDep``,
-``CurrentUser`` and the role guards ``AnnotatorUser`` < ``CuratorUser`` < ``AdminUser``.
+``CurrentUser``, the role guards ``AnnotatorUser`` < ``CuratorUser`` < ``AdminUser`` and the
+project guards (``ProjectMember``, ``ProjectCurator``, ``ScanMember``, ... ``BodyCurator``).
 
 The app factory puts the settings, the database and the storage on ``app.state``; nothing here is
 created at import. Each role guard carries ``required_role`` so the OpenAPI
-(``x-required-role``) and the route-walk test can tell what every operation needs.
+(``x-required-role``) and the route-walk test can tell what every operation needs; the project
+guards also carry ``scope`` (``x-project-scoped``): their role is the one the user has in the
+project the path names (see ``services.members``).
 """
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import AsyncIterator, Callable, Coroutine
 from datetime import timedelta
-from typing import Annotated
+from typing import Annotated, Any
 
 import sqlalchemy as sa
-from fastapi import Depends, Query, Request
+from fastapi import Depends, Path, Query, Request
+from fastapi.dependencies.models import Dependant
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
@@ -21,7 +26,9 @@ from sqlalchemy.orm import Session
 from .db import ApiToken, Role, TokenKind, User, utcnow
 from .db.session import Database, begin_write
 from .errors import Forbidden, Unauthorized
+from .schemas.ids import MAX_ID
 from .security import token_digest
+from .services import members as members_service
 from .settings import Settings
 from .storage import Storage
 
@@ -100,21 +107,13 @@ def get_current_user(session: SessionDep, settings: SettingsDep, token: TokenDep
 CurrentUser = Annotated[User, Depends(get_current_user)]
 
 
-def get_stream_user(
-    session: SessionDep,
-    settings: SettingsDep,
-    token: TokenDep,
-    access_token: Annotated[
-        str | None,
-        Query(description="for EventSource, which cannot send headers: the bearer token"),
-    ] = None,
-) -> User:
-    return user_for_token(session, settings, token or access_token)
+AccessToken = Annotated[
+    str | None,
+    Query(description="for EventSource, which cannot send headers: the bearer token"),
+]
 
 
-def _role_guard(
-    role: Role, source: Callable[..., User] = get_current_user
-) -> Callable[[User], Coroutine[None, None, User]]:
+def _role_guard(role: Role) -> Callable[[User], Coroutine[None, None, User]]:
     async def guard(user: User) -> User:
         if not user.role.allows(role):
             raise Forbidden(
@@ -124,7 +123,7 @@ def _role_guard(
         return user
 
     # a real object, not a string: FastAPI resolves string annotations in module globals only
-    guard.__annotations__ = {"user": Annotated[User, Depends(source)], "return": User}
+    guard.__annotations__ = {"user": Annotated[User, Depends(get_current_user)], "return": User}
     guard.__name__ = f"require_{role.value}"
     guard.required_role = role  # type: ignore[attr-defined]
     return guard
@@ -134,10 +133,77 @@ require_annotator = _role_guard(Role.annotator)
 require_curator = _role_guard(Role.curator)
 require_admin = _role_guard(Role.admin)
 
-require_annotator_stream = _role_guard(Role.annotator, get_stream_user)
-
 AnnotatorUser = Annotated[User, Depends(require_annotator)]
 CuratorUser = Annotated[User, Depends(require_curator)]
 AdminUser = Annotated[User, Depends(require_admin)]
-StreamUser = Annotated[User, Depends(require_annotator_stream)]
-"""An annotator authenticated by header or ``?access_token=`` (Server-Sent Events only)."""
+
+
+def _project_guard(
+    scope: members_service.Scope | None, role: Role, *, stream: bool = False
+) -> Callable[..., User]:
+    """A dependency that authenticates (header, or with ``stream`` also ``?access_token=``),
+    resolves the project of the path's ``<scope>_id`` and checks the user's role there (404 for a
+    non-member, 403 below ``role``; admins pass), in one thread-pool hop. With ``scope`` None it
+    only authenticates: the route names the project in its body and calls
+    ``members_service.require`` itself (``BodyCurator``)."""
+    param = f"{scope}_id"
+
+    def guard(session: Session, settings: Settings, token: str | None, **extra: Any) -> User:
+        user = user_for_token(session, settings, token or extra.get("access_token"))
+        if scope is not None:
+            members_service.require_for(
+                session, user=user, scope=scope, ident=extra[param], role=role
+            )
+            session.commit()  # end the read: a long poll or an upload holds no snapshot
+        return user
+
+    keyword = inspect.Parameter.KEYWORD_ONLY
+    params = [
+        inspect.Parameter("session", keyword, annotation=SessionDep),
+        inspect.Parameter("settings", keyword, annotation=SettingsDep),
+        inspect.Parameter("token", keyword, annotation=TokenDep),
+    ]
+    if stream:
+        params.append(
+            inspect.Parameter("access_token", keyword, annotation=AccessToken, default=None)
+        )
+    if scope is not None:
+        path_id: Any = Annotated[int, Path(ge=1, le=MAX_ID)]
+        params.append(inspect.Parameter(param, keyword, annotation=path_id))
+    guard.__signature__ = inspect.Signature(params, return_annotation=User)  # type: ignore[attr-defined]
+    guard.__name__ = f"require_{role.value}_in_{scope or 'body'}_project"
+    guard.required_role = role  # type: ignore[attr-defined]
+    guard.scope = scope  # type: ignore[attr-defined]
+    return guard
+
+
+def project_guard(dependant: Dependant) -> Callable[..., User] | None:
+    """The project guard among an operation's dependencies (it carries ``required_role`` and
+    ``scope``: which path id names the project, None for one named in the body), or None."""
+    for dep in dependant.dependencies:
+        if dep.call is not None and hasattr(dep.call, "scope"):
+            return dep.call
+        found = project_guard(dep)
+        if found:
+            return found
+    return None
+
+
+ProjectMember = Annotated[User, Depends(_project_guard("project", Role.annotator))]
+"""A member of the path's ``{project_id}`` (any role), or an admin."""
+ProjectCurator = Annotated[User, Depends(_project_guard("project", Role.curator))]
+"""A curator member of the path's ``{project_id}``, or an admin."""
+ScanMember = Annotated[User, Depends(_project_guard("scan", Role.annotator))]
+ScanCurator = Annotated[User, Depends(_project_guard("scan", Role.curator))]
+JobMember = Annotated[User, Depends(_project_guard("job", Role.annotator))]
+JobCurator = Annotated[User, Depends(_project_guard("job", Role.curator))]
+JobStreamMember = Annotated[User, Depends(_project_guard("job", Role.annotator, stream=True))]
+"""A member of the job's project authenticated by header or ``?access_token=`` (Server-Sent
+Events only)."""
+ItemMember = Annotated[User, Depends(_project_guard("item", Role.annotator))]
+ItemCurator = Annotated[User, Depends(_project_guard("item", Role.curator))]
+ModelMember = Annotated[User, Depends(_project_guard("model", Role.annotator))]
+ModelCurator = Annotated[User, Depends(_project_guard("model", Role.curator))]
+BodyCurator = Annotated[User, Depends(_project_guard(None, Role.curator))]
+"""Authenticated; the route checks the curator role in the project(s) its body or query
+names (``members_service.require``)."""
