@@ -11,7 +11,6 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import APIRouter, FastAPI
-from fastapi.dependencies.models import Dependant
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
@@ -19,9 +18,10 @@ from starlette.types import Scope
 
 from .db.migrate import upgrade
 from .db.session import Database
-from .deps import API_PREFIX
+from .deps import API_PREFIX, required_role
 from .errors import install_handlers
 from .limits import BodyLimit
+from .login_guard import LoginGuard
 from .routes import (
     auth,
     events,
@@ -66,21 +66,10 @@ use come from `POST /api/v1/auth/tokens`. Every operation lists the role it need
 """
 
 
-def _required_role(dependant: Dependant) -> str | None:
-    for dep in dependant.dependencies:
-        role = getattr(dep.call, "required_role", None)
-        if role is not None:
-            return str(role.value)
-        found = _required_role(dep)
-        if found:
-            return found
-    return None
-
-
 def _document_roles(router: APIRouter) -> None:
     for route in router.routes:
         if isinstance(route, APIRoute):
-            role = _required_role(route.dependant)
+            role = required_role(route.dependant)
             if role and "x-required-role" not in (route.openapi_extra or {}):  # once per process
                 route.openapi_extra = {**(route.openapi_extra or {}), "x-required-role": role}
                 route.description = f"{route.description}\n\nRequires role **{role}**.".strip()
@@ -127,6 +116,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.db = db
     app.state.storage = Storage(settings.data_dir)
+    app.state.login_guard = LoginGuard.from_settings(settings)
     set_memory_budget(settings.file_cache_mb * 2**20)
     install_handlers(app)
     app.add_middleware(

@@ -14,6 +14,7 @@ from typing import Annotated
 
 import sqlalchemy as sa
 from fastapi import Depends, Query, Request
+from fastapi.dependencies.models import Dependant
 from fastapi.security import OAuth2PasswordBearer
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
@@ -110,6 +111,18 @@ def get_stream_user(
     ] = None,
 ) -> User:
     return user_for_token(session, settings, token or access_token)
+
+
+def required_role(dependant: Dependant) -> str | None:
+    """The role an operation's guard needs (``required_role`` of the first guard found)."""
+    for dep in dependant.dependencies:
+        role = getattr(dep.call, "required_role", None)
+        if role is not None:
+            return str(role.value)
+        found = required_role(dep)
+        if found:
+            return found
+    return None
 
 
 def _role_guard(

@@ -1,18 +1,25 @@
-"""HTTP problems: every 4xx the API sends is JSON ``{"detail": str, "code": str, ...}``.
+"""HTTP problems: every error the API sends is JSON ``{"detail": str, "code": str, ...}``.
 
 Services raise ``ApiError`` subclasses (or the core's ``SphereLabelError``); ``install_handlers``
-turns them into responses, so routes never build error responses themselves.
+turns them into responses, so routes never build error responses themselves. Request-validation
+errors get the same shape (``errors`` lists each field); a database that is busy (SQLite's
+"database is locked" after the busy timeout, a PostgreSQL lock or serialization timeout) or away
+is 503 with Retry-After, never 500. FastAPI is imported only by ``install_handlers``: the CLI
+uses the error classes without paying for it.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict
-from sqlalchemy.exc import DataError
+from sqlalchemy.exc import DataError, OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import Request
+from starlette.responses import JSONResponse
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
 
 from spherelabel.errors import (
     ConfigError,
@@ -46,6 +53,9 @@ class ApiError(Exception):
 
     def body(self) -> dict[str, Any]:
         return {"detail": self.detail, "code": self.code, **self.extra}
+
+    def headers(self) -> dict[str, str] | None:
+        return {"WWW-Authenticate": "Bearer"} if self.status == 401 else None
 
 
 class NotFound(ApiError):
@@ -84,6 +94,46 @@ class Unsupported(ApiError):
     status, code = 415, "unsupported_format"
 
 
+class RetryLater(ApiError):
+    """An answer that says when to ask again (``Retry-After``, whole seconds)."""
+
+    def __init__(self, detail: str, *, retry_after_s: float, **extra: Any) -> None:
+        self.retry_after = max(1, int(-(-retry_after_s // 1)))  # ceil, at least 1
+        super().__init__(detail, retry_after_s=self.retry_after, **extra)
+
+    def headers(self) -> dict[str, str]:
+        return {"Retry-After": str(self.retry_after)}
+
+
+class TooManyRequests(RetryLater):
+    status, code = 429, "too_many_requests"
+
+
+class Busy(RetryLater):
+    status, code = 503, "busy"
+
+
+LOCK_RETRY_S = 2
+DOWN_RETRY_S = 10
+# PostgreSQL SQLSTATEs of a wait that gave up: lock_not_available, serialization_failure,
+# deadlock_detected, query_canceled (statement or lock timeout)
+_PG_BUSY = {"55P03", "40001", "40P01", "57014"}
+
+
+def _database_problem(exc: OperationalError) -> Busy:
+    """503 for a database that is busy (locks) or does not answer; the detail names no path."""
+    orig = exc.orig
+    sqlstate = getattr(orig, "sqlstate", None)
+    if "database is locked" in str(orig) or sqlstate in _PG_BUSY:
+        return Busy(
+            "the database is busy with other writes; try again in a moment",
+            retry_after_s=LOCK_RETRY_S,
+        )
+    problem = Busy("the database does not answer; try again later", retry_after_s=DOWN_RETRY_S)
+    problem.code = "database_unavailable"
+    return problem
+
+
 def _core_status(exc: SphereLabelError) -> tuple[int, str]:
     if isinstance(exc, FileTooLargeError):
         return 413, "too_large"
@@ -110,8 +160,10 @@ PROBLEM_RESPONSES: Responses = {
 
 def _as_problem(exc: Exception) -> tuple[int, dict[str, Any], dict[str, str] | None]:
     """(status, Problem body, headers) of every error the API answers itself."""
+    if isinstance(exc, OperationalError):
+        exc = _database_problem(exc)
     if isinstance(exc, ApiError):
-        return exc.status, exc.body(), {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        return exc.status, exc.body(), exc.headers()
     if isinstance(exc, SphereLabelError):
         status, code = _core_status(exc)
         return status, {"detail": str(exc), "code": code}, None
@@ -138,7 +190,36 @@ async def _problem_response(request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse(body, status_code=status, headers=headers)
 
 
+def validation_problem(errors: list[Any]) -> dict[str, Any]:
+    """The Problem body of a request that failed validation: the first error as one line, all of
+    them (location, message, type) under ``errors``."""
+    listed = [
+        {
+            "loc": [str(p) for p in e.get("loc", ())],
+            "msg": str(e.get("msg", "")),
+            "type": str(e.get("type", "")),
+        }
+        for e in errors[:50]
+    ]
+    first = listed[0] if listed else {"loc": [], "msg": "invalid request", "type": ""}
+    where = ".".join(p for p in first["loc"] if p not in ("body", "query", "path", "header"))
+    detail = f"{where}: {first['msg']}" if where else first["msg"]
+    return {"detail": f"invalid request: {detail}", "code": "validation_error", "errors": listed}
+
+
 def install_handlers(app: FastAPI) -> None:
     """Answer the API's, the core's and the database's errors as a JSON Problem."""
-    for kind in (ApiError, SphereLabelError, DataError, OverflowError, StarletteHTTPException):
+    from fastapi.exceptions import RequestValidationError
+
+    from .validation import validation_response
+
+    for kind in (
+        ApiError,
+        SphereLabelError,
+        DataError,
+        OperationalError,
+        OverflowError,
+        StarletteHTTPException,
+    ):
         app.add_exception_handler(kind, _problem_response)
+    app.add_exception_handler(RequestValidationError, validation_response)

@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from spherelabel.report.source import ReportSource, register_project_source
+from spherelabel.report.registry import register_project_source
+
+if TYPE_CHECKING:
+    from spherelabel.report.source import ReportSource
 
 
 def _open(

@@ -41,6 +41,31 @@ class Settings(BaseSettings):
     )
     frontend_dir: Path | None = Field(None, description="static frontend; empty = packaged one")
     session_hours: float = Field(12.0, gt=0, description="lifetime of a login token")
+    login_throttle: bool = Field(
+        True, description="throttle failed logins per user and per client address (429)"
+    )
+    login_free_failures_user: int = Field(
+        5, ge=1, description="failed logins of one user name before waits start"
+    )
+    login_free_failures_address: int = Field(
+        20, ge=1, description="failed logins from one client address before waits start"
+    )
+    login_backoff_base_s: float = Field(
+        1.0, gt=0, description="first wait after the free failures; doubles with each failure"
+    )
+    login_backoff_max_s: float = Field(900.0, gt=0, description="longest wait")
+    login_hash_slots: int = Field(
+        4, ge=1, description="password hashes (argon2, 64 MiB each) one process runs at once"
+    )
+    login_hash_wait_s: float = Field(
+        60.0, gt=0, description="a login waiting longer for a hash slot gets 503"
+    )
+    temp_max_age_h: float = Field(
+        6.0,
+        ge=0,
+        description="storage gc and worker start delete temp files (data_dir/tmp) untouched "
+        "this long that no live process holds",
+    )
     sqlite_busy_timeout_s: float = Field(30.0, gt=0)
     migrate_on_start: bool = Field(True, description="apply Alembic migrations when the app starts")
     sse_poll_s: float = Field(0.5, gt=0, description="how often job events re-read the job row")

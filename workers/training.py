@@ -190,8 +190,8 @@ def _plan(run: JobRun, session: Session, job: Job) -> None:
     if missing:
         run.log(f"scans left out (deleted or not ready): {missing}")
     base = _base_version(session, payload, opts)
-    names = (
-        opts.member_names
+    names: list[str] = (
+        list(opts.member_names or [])
         or (
             [str(m["name"]) for m in base.members] if base is not None and opts.warm_start else None
         )

@@ -11,17 +11,32 @@ import { parseNpy } from "./npy.js";
 export const API = "/api/v1";
 const TOKEN_KEY = "spherelabel.token";
 
+/**
+ * What to tell a person about an error answer: the server's one-line detail, else what the status
+ * means; with the wait the server asked for (Retry-After).
+ * @param {number} status @param {any} body @param {string|null} [retryAfter]
+ */
+export function problemText(status, body, retryAfter = null) {
+  const wait = retryAfter && /^\d+$/.test(retryAfter) ? ` Try again in ${retryAfter} s.` : "";
+  if (body && typeof body.detail === "string" && body.detail) return wait ? `${body.detail.replace(/\.$/, "")}.${wait}` : body.detail;
+  if (status === 429) return `Too many attempts.${wait || " Wait a moment and try again."}`;
+  if (status === 502 || status === 503 || status === 504) return `The server is busy or restarting.${wait || " Try again in a moment."}`;
+  if (status >= 500) return "The server failed to answer this request. Try again; if it keeps failing, tell your administrator.";
+  return `The request was refused (HTTP ${status}).`;
+}
+
 export class ApiError extends Error {
-  /** @param {number} status @param {any} body */
-  constructor(status, body) {
-    super((body && body.detail) || `HTTP ${status}`);
+  /** @param {number} status @param {any} body @param {string|null} [retryAfter] */
+  constructor(status, body, retryAfter = null) {
+    super(problemText(status, body, retryAfter));
     this.status = status;
     this.code = (body && body.code) || "";
     this.body = body || {};
+    this.retryAfter = retryAfter ? Number(retryAfter) : null;
   }
 }
 
-/** The server could not be reached at all (down, restarting, network). */
+/** The server could not be reached or is not serving for now (down, restarting, busy: 502-504). */
 export class OfflineError extends Error {}
 
 /** @typedef {{id:number,name:string,color:string}} ClassInfo */
@@ -66,12 +81,13 @@ export async function request(path, init = {}) {
   } catch (e) {
     throw new OfflineError(`the server is unreachable (${e instanceof Error ? e.message : e})`);
   }
-  if (res.status === 502 || res.status === 503 || res.status === 504) throw new OfflineError(`the server answered ${res.status}`);
   if (!res.ok && res.status !== 304) {
     let data = null;
     try { data = await res.json(); } catch { /* not JSON */ }
+    const retryAfter = res.headers.get("Retry-After");
+    if (res.status === 502 || res.status === 503 || res.status === 504) throw new OfflineError(problemText(res.status, data, retryAfter));
     if (res.status === 401 && !path.startsWith("/auth/login")) window.dispatchEvent(new CustomEvent("sl-unauthorized"));
-    throw new ApiError(res.status, data);
+    throw new ApiError(res.status, data, retryAfter);
   }
   return res;
 }

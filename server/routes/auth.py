@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, status
+from fastapi import APIRouter, Depends, Request, status
 from fastapi.security import OAuth2PasswordRequestForm
 
 from ..deps import AnnotatorUser, SessionDep, SettingsDep, TokenDep
@@ -19,15 +19,30 @@ router = APIRouter(prefix="/auth", tags=["auth"])
 @router.post(
     "/login",
     response_model=LoginToken,
-    responses={401: {"model": Problem, "description": "wrong user name or password"}},
+    responses={
+        401: {"model": Problem, "description": "wrong user name or password"},
+        429: {"model": Problem, "description": "too many failed logins: wait Retry-After s"},
+        503: {"model": Problem, "description": "busy (many logins at once): retry after"},
+    },
 )
 def login(
     form: Annotated[OAuth2PasswordRequestForm, Depends()],
+    request: Request,
     session: SessionDep,
     settings: SettingsDep,
 ) -> LoginToken:
-    """Exchange a user name and password (form fields) for a session bearer token."""
-    token, row = service.login(session, settings, name=form.username, password=form.password)
+    """Exchange a user name and password (form fields) for a session bearer token.
+
+    Failed logins are throttled per user name and per client address: after a few, the next
+    attempt must wait (429 with Retry-After, doubling with each failure)."""
+    token, row = service.login(
+        session,
+        settings,
+        name=form.username,
+        password=form.password,
+        guard=request.app.state.login_guard,
+        address=request.client.host if request.client else None,
+    )
     return LoginToken(access_token=token, expires_at=row.expires_at)
 
 

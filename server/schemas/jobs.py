@@ -11,6 +11,20 @@ from ..db import JobStatus, JobType
 from .ids import MAX_ID
 
 Ids = Annotated[list[Annotated[int, Field(ge=1, le=MAX_ID)]], Field(max_length=10_000)]
+Flag = Annotated[bool, Field(strict=True)]
+"""A JSON boolean: ``true``/``false`` only (not 1, "yes" or "true" as a string)."""
+
+MemberName = Literal[
+    "unetpp_r34",
+    "deeplabv3p_effb3",
+    "segformer_mitb1",
+    "unet_r18",
+    "deeplabv3p_mnv2",
+    "segformer_mitb0",
+    "unet_tiny",
+]
+"""The ensemble members a train job may name: ``models.registry``'s names (the server imports no
+``models``; a test in tests/server/test_jobs.py keeps the two equal)."""
 
 
 class _Payload(BaseModel):
@@ -19,7 +33,7 @@ class _Payload(BaseModel):
 
 class IngestPayload(_Payload):
     scan_id: int
-    import_labels: bool = Field(
+    import_labels: Flag = Field(
         True,
         description="labels in the source file become label version 1 (source import); false "
         "keeps them only as the ground-truth layer (labelling from scratch, evaluation)",
@@ -36,7 +50,7 @@ class TrainOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    member_names: list[str] | None = Field(
+    member_names: list[MemberName] | None = Field(
         default=None, min_length=1, max_length=32, description="registry names; sets the count"
     )
     stack: str | None = Field(default=None, description="default: the base version's, IRZ_N3_CAP")
@@ -53,8 +67,8 @@ class TrainOptions(BaseModel):
     buffer: int = Field(default=32, ge=0)
     fusion: Literal["multi", "early"] = "multi"
     seed: int = 0
-    warm_start: bool = Field(default=True, description="from the base or the active version")
-    pseudo_labels: bool = Field(
+    warm_start: Flag = Field(default=True, description="from the base or the active version")
+    pseudo_labels: Flag = Field(
         default=False, description="fill unlabelled pixels with the base version's pseudo-labels"
     )
     pseudo_threshold: float = Field(default=0.9, ge=0, le=1)
@@ -63,7 +77,7 @@ class TrainOptions(BaseModel):
     tolerance: float = Field(
         default=0.0, ge=0, le=1, description="promote if val mIoU >= active's - tolerance"
     )
-    refresh: bool = Field(default=True, description="after a promotion, predict again")
+    refresh: Flag = Field(default=True, description="after a promotion, predict again")
 
 
 class TrainPayload(_Payload):

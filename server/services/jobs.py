@@ -17,10 +17,13 @@ import sqlalchemy as sa
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
+from spherelabel.errors import ConfigError
+from spherelabel.stacks import needed_groups, resolve, resolve_all
+
 from ..db import Job, JobStatus, JobType, Project, Scan, User, utcnow
 from ..db.session import begin_write, rows_affected
-from ..errors import Conflict, NotFound
-from ..schemas.jobs import JobCreate
+from ..errors import Conflict, Invalid, NotFound
+from ..schemas.jobs import JobCreate, TrainPayload
 from ..settings import Settings
 
 _LOG_LIMIT = 200_000  # characters of log kept per job (the tail)
@@ -69,13 +72,33 @@ def enqueue(settings: Settings | None, job_ids: Iterable[int]) -> None:
             log.warning("could not enqueue job %s; the workers' sweep will", job_id, exc_info=True)
 
 
+def _check_stack(project: Project, stack: str) -> None:
+    """Invalid (422) unless ``stack`` is a stack name whose groups the project's scans have."""
+    try:
+        wanted = resolve(stack)
+        held = set(needed_groups(resolve_all(list(project.maps.get("stacks", [])))))
+    except ConfigError as exc:
+        raise Invalid(str(exc), code="unknown_stack") from None
+    missing = [g for g in wanted.groups if g not in held]
+    if missing:
+        raise Invalid(
+            f"the scans of project {project.id} have no {', '.join(missing)} maps for stack "
+            f"{wanted.name}; they have {', '.join(sorted(held)) or 'none'}",
+            code="stack_not_in_project",
+        )
+
+
 def _check_refs(session: Session, body: JobCreate) -> tuple[int | None, int | None]:
+    """Everything the payload names exists and fits: 404/409/422 now, not a failed job later."""
     payload = body.payload
     project_id = getattr(payload, "project_id", None)
     scan_ids = list(getattr(payload, "scan_ids", []))
     scan_id = getattr(payload, "scan_id", None)
-    if project_id is not None and session.get(Project, project_id) is None:
+    project = None if project_id is None else session.get(Project, project_id)
+    if project_id is not None and project is None:
         raise NotFound(f"project {project_id} does not exist")
+    if isinstance(payload, TrainPayload) and project is not None and payload.options.stack:
+        _check_stack(project, payload.options.stack)
     wanted = scan_ids + ([scan_id] if scan_id is not None else [])
     if wanted:
         found = dict(
@@ -95,6 +118,7 @@ def submit_job(
     session: Session, *, body: JobCreate, user: User, settings: Settings | None = None
 ) -> Job:
     """Insert a queued job and (with ``settings``) enqueue it."""
+    begin_write(session)  # the checks' reads and the insert: one write transaction
     project_id, scan_id = _check_refs(session, body)
     job = new_job(
         type=JobType(body.type),

@@ -61,6 +61,7 @@ def create_project(session: Session, *, body: ProjectCreate, user: User) -> Proj
         review_map=body.review_map,
         created_by_id=user.id,
     )
+    begin_write(session)
     session.add(project)
     try:
         session.commit()

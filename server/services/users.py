@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from datetime import timedelta
 
 import sqlalchemy as sa
@@ -11,12 +12,15 @@ from sqlalchemy.orm import Session
 from ..db import ApiToken, Role, TokenKind, User, utcnow
 from ..db.session import begin_write
 from ..errors import Conflict, NotFound, Unauthorized
+from ..login_guard import LoginGuard
 from ..security import hash_password, new_token, token_digest, verify_password
 from ..settings import Settings
 
 
 def create_user(session: Session, *, name: str, role: Role, password: str | None) -> User:
-    user = User(name=name, role=role, password_hash=hash_password(password) if password else None)
+    password_hash = hash_password(password) if password else None  # before any transaction
+    begin_write(session)
+    user = User(name=name, role=role, password_hash=password_hash)
     session.add(user)
     try:
         session.commit()
@@ -55,14 +59,15 @@ def update_user(
     active: bool | None = None,
     password: str | None = None,
 ) -> User:
+    password_hash = None if password is None else hash_password(password)  # outside the write
     begin_write(session)
     user = get_user(session, user_id=user_id)
     if role is not None:
         user.role = role
     if active is not None:
         user.active = active
-    if password is not None:
-        user.password_hash = hash_password(password)
+    if password_hash is not None:
+        user.password_hash = password_hash
     session.commit()
     return user
 
@@ -77,6 +82,7 @@ def _issue(
     expires: timedelta | None,
 ) -> tuple[str, ApiToken]:
     token = new_token()
+    begin_write(session)
     row = ApiToken(
         user_id=user.id,
         name=name,
@@ -91,14 +97,34 @@ def _issue(
 
 
 def login(
-    session: Session, settings: Settings, *, name: str, password: str
+    session: Session,
+    settings: Settings,
+    *,
+    name: str,
+    password: str,
+    guard: LoginGuard | None = None,
+    address: str | None = None,
 ) -> tuple[str, ApiToken]:
-    """A session token for valid credentials; the same error for unknown user and bad password."""
+    """A session token for valid credentials; the same error for unknown user and bad password.
+
+    With ``guard``: 429 while the user or ``address`` must wait after failures, and the hash runs
+    in one of its bounded slots. The read ends before the slow hash and the token insert starts
+    its own write transaction, so concurrent logins never upgrade a stale read snapshot.
+    """
+    if guard is not None:
+        guard.check(name, address)
     user = session.scalar(sa.select(User).where(User.name == name))
-    if not verify_password(user.password_hash if user else None, password) or user is None:
+    session.commit()  # no transaction open across the hash
+    with guard.hash_slot() if guard is not None else nullcontext():
+        ok = verify_password(user.password_hash if user else None, password)
+    if not ok or user is None:
+        if guard is not None:
+            guard.failed(name, address)
         raise Unauthorized("wrong user name or password")
     if not user.active:
         raise Unauthorized(f"user {name!r} is deactivated")
+    if guard is not None:
+        guard.succeeded(name, address)
     return _issue(
         session,
         settings,
@@ -135,6 +161,7 @@ def revoke_token(session: Session, *, user: User, token_id: int) -> None:
 
 
 def revoke_by_secret(session: Session, settings: Settings, *, token: str) -> None:
+    begin_write(session)
     row = session.scalar(
         sa.select(ApiToken).where(ApiToken.digest == token_digest(token, settings.secret_bytes()))
     )

@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _project_report(args: argparse.Namespace, params: Any) -> int:
-    from ..report.source import open_project_source
+    from ..report.registry import open_project_source
 
     folder_only = [
         f"--{name}" for name in ("pred", "refined", "events", "schema") if getattr(args, name)

@@ -12,15 +12,14 @@ read, and the annotation events. ``FolderSource`` reads the folders the CLI writ
 
 A server project (``spherelabel report --project NAME``) is another implementation, built in
 ``server.report_source`` from the database and the storage layer. ``spherelabel`` never imports
-``server``: the server's CLI module registers a factory here (``register_project_source``) when
-the console script composes its commands, and ``open_project_source`` calls it.
+``server``: the server's CLI module registers a factory in ``registry`` when the console script
+composes its commands, and ``registry.open_project_source`` calls it.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -98,29 +97,6 @@ class ReportSource(Protocol):
     def missing(self, what: Missing) -> str:
         """What to do when the report has no ``what`` (shown in place of that section)."""
         ...
-
-
-ProjectSourceFactory = Callable[[str, Path | None, bool], AbstractContextManager[ReportSource]]
-"""(project name, data dir or None for the configured one, read points) -> an open source."""
-
-_project_sources: list[ProjectSourceFactory] = []
-
-
-def register_project_source(factory: ProjectSourceFactory) -> None:
-    """Install the factory of ``--project`` sources (the server's CLI module calls this)."""
-    _project_sources[:] = [factory]
-
-
-def open_project_source(
-    name: str, data_dir: Path | None, *, read_points: bool = True
-) -> AbstractContextManager[ReportSource]:
-    """The registered project source for ``name``; ConfigError when no server is installed."""
-    if not _project_sources:
-        raise ConfigError(
-            "--project needs the SphereLabel server package, which is not installed",
-            hint="report on folders with --data instead",
-        )
-    return _project_sources[0](name, data_dir, read_points)
 
 
 FOLDER_HINTS: dict[Missing, str] = {
