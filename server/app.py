@@ -38,6 +38,7 @@ from .routes import (
     users,
 )
 from .routes.caching import set_memory_budget
+from .security_headers import SecurityHeaders
 from .settings import Settings, get_settings
 from .storage import Storage
 
@@ -124,6 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         default_bytes=settings.max_request_bytes,
         upload_bytes=settings.max_upload_bytes,
     )
+    app.add_middleware(SecurityHeaders)  # outermost: also on the body limit's 413s
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

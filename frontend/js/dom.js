@@ -18,6 +18,7 @@ export function h(tag, attrs = {}, ...children) {
     if (k.startsWith("on") && typeof v === "function") el.addEventListener(k.slice(2), v);
     else if (k === "value" && "value" in el) /** @type {any} */ (el).value = v;
     else if (k === "checked" && "checked" in el) /** @type {any} */ (el).checked = v;
+    else if (k === "style") el.style.cssText = String(v); // CSSOM: a style attribute would break the CSP
     else el.setAttribute(k, v === true ? "" : String(v));
   }
   for (const c of children) {
