@@ -90,6 +90,7 @@ def save_mask(
     base = service.parse_if_match(if_match)
     scan = scans_service.get_scan(session, scan_id=scan_id)
     shape = service.require_ready(scan)
+    service.check_base(scan, base)  # a stale base is answered before the PNG is decoded
     schema = scan.project.class_schema
     data = mask.file.read()
     arr, counts = service.decode_mask(data, shape=shape, num_classes=len(schema["classes"]))

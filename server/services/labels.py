@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import io
 import re
+import struct
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -35,6 +36,7 @@ from . import artefacts as artefacts_service
 from . import predictions as predictions_service
 from . import projects as projects_service
 
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _IF_MATCH = re.compile(r'^\s*(?:W/)?"?v?(\d{1,9})(?:-[0-9a-f]*)?"?\s*$')
 
 
@@ -69,6 +71,7 @@ def _open_png(data: bytes, shape: tuple[int, int], what: str) -> tuple[np.ndarra
     """(H, W) uint8 values of a single-channel PNG and their 256-bin histogram (Pillow's, in C:
     a third of numpy's bincount on a 540 × 1440 mask)."""
     h, w = shape
+    _check_header(data, shape, what)
     try:
         with Image.open(io.BytesIO(data)) as img:
             if img.format != "PNG":
@@ -89,8 +92,26 @@ def _open_png(data: bytes, shape: tuple[int, int], what: str) -> tuple[np.ndarra
             grey = img.convert("L") if img.mode == "1" else img
             grey.load()
             return np.asarray(grey, dtype=np.uint8), grey.histogram()[:256]
+    except Image.DecompressionBombError:  # another format claiming a huge size
+        detail = f"the {what} claims more pixels than any scan grid"
+        raise Invalid(detail, code="wrong_size") from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise Invalid(f"the {what} is not a readable PNG: {exc}", code="corrupt_file") from None
+
+
+def _check_header(data: bytes, shape: tuple[int, int], what: str) -> None:
+    """422 for a PNG whose header names another size than the scan's grid, read from the IHDR
+    bytes before Pillow sees the file (a header claiming 100000 × 100000 is a decompression bomb:
+    Pillow would refuse it with an error of its own, or allocate it)."""
+    if data[:8] != _PNG_SIGNATURE or len(data) < 24 or data[12:16] != b"IHDR":
+        return  # not a PNG: Pillow names the format (or fails to read it) below
+    w, h = struct.unpack(">II", data[16:24])
+    if (h, w) != shape:
+        raise Invalid(
+            f"the {what} is {w}×{h} pixels, the scan's grid is {shape[1]}×{shape[0]}",
+            code="wrong_size",
+            expected=list(shape),
+        )
 
 
 def decode_mask(
@@ -295,20 +316,19 @@ def save_version(
         counts: the 256-bin histogram of ``mask`` if the caller has it (``decode_mask``).
     """
     shape = require_ready(scan)
-    if base_version != scan.head_version:
-        _stale(scan.id, scan.head_version)
+    check_base(scan, base_version)
     base_row = head(session, scan)
-    # content-addressed: safe to store before the transaction
-    mask_blob = storage.put_bytes(mask_png if mask_png is not None else encode_png(mask))
+    mask_bytes = mask_png if mask_png is not None else encode_png(mask)
     blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
     valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
     n_valid = max(int(np.count_nonzero(valid)), 1)
     labelled = int(np.count_nonzero(valid & (mask != UNLABELLED)))
+    verified_bytes = None
     if verified is None:  # unchanged: the base version's mask and count
         verified_sha = None if base_row is None else base_row.verified_sha256
         n_verified = 0 if base_row is None else base_row.verified_pixels
     else:
-        verified_sha = storage.put_bytes(encode_png(verified.astype(np.uint8))).sha256
+        verified_bytes = encode_png(verified.astype(np.uint8))
         n_verified = int(np.count_nonzero(valid & verified))
     counts = class_counts(mask) if counts is None else counts
     changed = None
@@ -333,6 +353,11 @@ def save_version(
         if current is None:
             raise NotFound(f"scan {scan.id} does not exist")
         _stale(scan.id, current)
+    # Only a save that won the conditional UPDATE stores its files (a lost race writes nothing);
+    # inside the transaction, so a failed write leaves no version pointing at a missing blob.
+    mask_blob = storage.put_bytes(mask_bytes)
+    if verified_bytes is not None:
+        verified_sha = storage.put_bytes(verified_bytes).sha256
     row = LabelVersion(
         scan_id=scan.id,
         version=new,
@@ -371,6 +396,13 @@ def save_version(
     return row
 
 
+def check_base(scan: Scan, base_version: int) -> None:
+    """StaleVersion (409) now if ``base_version`` is not the scan's head: callers check before
+    reading or decoding anything. The conditional UPDATE of ``save_version`` still decides."""
+    if base_version != scan.head_version:
+        _stale(scan.id, scan.head_version)
+
+
 def _stale(scan_id: int, current: int) -> None:
     raise StaleVersion(
         f"scan {scan_id} is at label version {current}: someone saved since your base version;"
@@ -390,6 +422,7 @@ def revert(
     message: str,
 ) -> LabelVersion:
     """A new version with the content (mask and verified pixels) of ``to_version``."""
+    check_base(scan, base_version)
     old = get_version(session, scan_id=scan.id, version=to_version)
     shape = require_ready(scan)
     return save_version(
@@ -430,6 +463,7 @@ def accept_pseudo(
 ) -> LabelVersion:
     """Copy the pseudo-label into the mask where ``request`` selects; those pixels are verified."""
     shape = require_ready(scan)
+    check_base(scan, base_version)
     pred = predictions_service.find_prediction(
         session, scan=scan, model_version_id=request.model_version_id
     )

@@ -100,10 +100,34 @@ def register_file(
         named = Path(work) / safe
         os.link(writer.temp_path, named)  # the readers look at the suffix
         fmt, summaries = _parse(named, settings)  # labels are mapped at ingest
+    _refuse_taken(session, project, _scan_names(summaries, name))  # before the blob is stored
     blob = writer.commit()
     return _add_scans(
         session, settings, project, blob, safe, fmt, summaries, name, user, import_labels
     )
+
+
+def _scan_names(summaries: list[dict[str, object]], name: str | None) -> list[str]:
+    """The names the file's scans get: their own, or ``name`` (``name/scanI`` for several)."""
+    names = []
+    for index, summary in enumerate(summaries):
+        scan_name = str(summary["name"])
+        if name:
+            scan_name = name if len(summaries) == 1 else f"{name}/scan{index}"
+        names.append(scan_name[:255])
+    return names
+
+
+def _refuse_taken(session: Session, project: Project, names: list[str]) -> None:
+    """Conflict (409) if the project has a scan of one of ``names`` (the unique constraint
+    stays the final guard against a concurrent upload)."""
+    taken = session.scalars(
+        sa.select(Scan.name).where(Scan.project_id == project.id, Scan.name.in_(names))
+    ).all()
+    session.commit()
+    if taken:
+        listed = ", ".join(repr(n) for n in taken)
+        raise Conflict(f"project {project.name!r} has a scan named {listed} already")
 
 
 def _add_scans(
@@ -120,14 +144,12 @@ def _add_scans(
 ) -> list[Scan]:
     begin_write(session)  # the parse took a while: start a fresh transaction as a writer
     rows = []
-    for index, summary in enumerate(summaries):
-        scan_name = str(summary["name"])
-        if name:
-            scan_name = name if len(summaries) == 1 else f"{name}/scan{index}"
+    names = _scan_names(summaries, name)
+    for index, (summary, scan_name) in enumerate(zip(summaries, names, strict=True)):
         rows.append(
             Scan(
                 project_id=project.id,
-                name=scan_name[:255],
+                name=scan_name,
                 source_name=source_name,
                 source_format=fmt,
                 source_sha256=blob.sha256,

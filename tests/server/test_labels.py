@@ -289,3 +289,101 @@ def test_prediction_layers_and_accepting_the_pseudo_label(
     assert not changed[20:].any() and not changed[:, 10 : w - 10].any()
     assert (after[:20, :10][before[:20, :10] != 0] == 3).all()  # confident half: accepted
     assert np.array_equal(after[:, w - 10 :], before[:, w - 10 :])  # confidence 0.5 there
+
+
+def _bomb_png(width: int, height: int) -> bytes:
+    """A PNG whose header claims ``width`` × ``height`` (one tiny IDAT: never decodable)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        crc = zlib.crc32(kind + body) & 0xFFFFFFFF
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", crc)
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", ihdr)
+        + chunk(b"IDAT", zlib.compress(b"\0" * 64))
+        + chunk(b"IEND", b"")
+    )
+
+
+@pytest.mark.parametrize(
+    ("field", "data"),
+    [
+        ("mask", _bomb_png(100_000, 100_000)),
+        ("verified", _bomb_png(100_000, 100_000)),
+        # a GIF of 65535 x 65535: Pillow's own bomb check refuses it
+        ("mask", b"GIF89a\xff\xff\xff\xff\0\0\0,\0\0\0\0\xff\xff\xff\xff\0\x02\x02D\x01\0;"),
+    ],
+)
+def test_a_decompression_bomb_is_422_not_500(
+    client: TestClient,
+    annotator: Account,
+    ready_scan: dict[str, object],
+    field: str,
+    data: bytes,
+) -> None:
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    mask, tag = current(client, annotator, sid)
+    files = {"mask": ("m.png", png(mask), "image/png"), field: ("b.png", data, "image/png")}
+    r = client.put(
+        f"/api/v1/scans/{sid}/labels", files=files, headers={**annotator.headers, "If-Match": tag}
+    )
+    assert r.status_code == 422, r.text
+    assert r.json()["code"] == "wrong_size" and r.json()["detail"]
+
+
+def _blob_count(client: TestClient) -> int:
+    storage = client.app.state.storage  # type: ignore[attr-defined]
+    return sum(1 for p in storage.blob_dir.glob("??/*") if p.is_file())
+
+
+def test_a_stale_save_is_409_before_decoding_and_writes_nothing(
+    client: TestClient, annotator: Account, ready_scan: dict[str, object]
+) -> None:
+    from server.db import LabelSource
+    from server.errors import StaleVersion
+    from server.services import labels as labels_service
+    from server.services import scans as scans_service
+
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    mask, tag = current(client, annotator, sid)
+    edited = mask.copy()
+    edited[5:9, 5:9] = 1
+    assert save(client, annotator, sid, edited, tag).status_code == 200  # type: ignore[attr-defined]
+    before = _blob_count(client)
+    # the stale base is named first, whatever the body: not a PNG at all, still 409
+    r = client.put(
+        f"/api/v1/scans/{sid}/labels",
+        files={"mask": ("m.png", b"not a png", "image/png")},
+        headers={**annotator.headers, "If-Match": tag},
+    )
+    assert r.status_code == 409 and r.json()["code"] == "stale_version", r.text
+    # a lost race: the scan was read at version v, someone saved v+1, then this save runs
+    state = client.app.state  # type: ignore[attr-defined]
+    with state.db.session_factory() as session:
+        scan = scans_service.get_scan(session, scan_id=sid)
+        base = scan.head_version
+        _, tag_now = current(client, annotator, sid)
+        winner = edited.copy()
+        winner[10:12, 10:12] = 2
+        ok = save(client, annotator, sid, winner, tag_now)
+        assert ok.status_code == 200  # type: ignore[attr-defined]
+        after_winner = _blob_count(client)
+        loser = edited.copy()
+        loser[40:60, 40:60] = 3  # content no version has: its blob must not appear
+        with pytest.raises(StaleVersion):
+            labels_service.save_version(
+                session,
+                state.storage,
+                scan=scan,
+                base_version=base,
+                mask=loser,
+                verified=loser > 0,
+                author_id=annotator.id,
+                source=LabelSource.manual,
+            )
+    assert after_winner == before + 1
+    assert _blob_count(client) == after_winner  # neither the mask nor the verified PNG
