@@ -29,6 +29,7 @@ from server.schemas.jobs import ExportPayload, RefinePayload
 from server.services import artefacts as artefacts_service
 from server.services import labels as labels_service
 from server.services import projects as projects_service
+from server.services.export import export_name
 from server.storage import Storage
 from spherelabel.errors import ScanReadError
 from spherelabel.progress import ProgressFn, scaled
@@ -200,12 +201,11 @@ def export_body(run: JobRun, job: Job) -> Outcome:
                 raise JobFailed(exc.detail) from None
             mask = labels_service.load_mask(storage, row)
             schema = projects_service.class_schema(scan.project)
-            grid, name = dict(scan.project.grid), scan.name
+            grid, name, safe = dict(scan.project.grid), scan.name, export_name(scan)
             stage1 = stage1_features(storage, session, scan_id)
         part(0.05, f"reading {name}")
         points, projection = read_points(storage, scan, grid)
         result = _stage3(points, projection, mask, {}, schema.void, scaled(part, 0.1, 0.85), stage1)
-        safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name) or f"scan{scan_id}"
         with storage.temp_dir() as tmp:
             out = Path(tmp)
             paths = [

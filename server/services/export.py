@@ -28,8 +28,20 @@ def safe_name(name: str) -> str:
     return _UNSAFE.sub("_", name).strip("._") or "export"
 
 
+_ID_SUFFIX = re.compile(r"-\d+$")
+
+
 def export_name(scan: Scan) -> str:
-    return safe_name(scan.name) if safe_name(scan.name) != "export" else f"scan{scan.id}"
+    """The scan's file name in exports, unique within its project and the same in every export.
+
+    A name that is already file-safe is used as is (scan names are unique per project). Any
+    other gets its id appended after sanitising ("s 1" -> ``s_1-12``, "s(1)" -> ``s_1-13``),
+    as does a safe name that itself ends like ``-<digits>``, so no two scans can meet.
+    """
+    safe = safe_name(scan.name)
+    if safe == scan.name and not _ID_SUFFIX.search(safe):
+        return safe
+    return f"{safe}-{scan.id}"
 
 
 def mask_file(

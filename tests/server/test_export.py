@@ -119,3 +119,40 @@ def test_thumbnail_and_annotation_events(
         headers=annotator.headers,
     )
     assert bad.status_code == 422
+
+
+def test_scan_names_that_sanitise_alike_keep_apart_in_the_archive(
+    client: TestClient, curator: Account, synthetic_ply: Path, tmp_path: Path
+) -> None:
+    from workers.ingest import run_ingest
+
+    from .conftest import upload
+
+    project = new_project(client, curator)
+    state = client.app.state  # type: ignore[attr-defined]
+    ids = {}
+    for name in ("s 1", "s_1", "s(1)", "s_1-7"):
+        (scan,) = upload(client, curator, int(project["id"]), synthetic_ply, name=name)  # type: ignore[arg-type]
+        run_ingest(
+            session_factory=state.db.session_factory,
+            storage=state.storage,
+            job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
+        )
+        ids[name] = scan["id"]
+    url = f"/api/v1/projects/{project['id']}/export/dataset.zip"
+    archives = [client.get(url, headers=curator.headers) for _ in range(2)]
+    listings = []
+    for z in archives:
+        assert z.status_code == 200
+        with zipfile.ZipFile(io.BytesIO(z.content)) as zf:
+            listings.append(sorted(n for n in zf.namelist() if n.startswith("masks/")))
+            entries = {e["id"]: e["file"] for e in json.loads(zf.read("scans.json"))}
+            zf.extractall(tmp_path / "out")
+    assert listings[0] == listings[1]  # stable from one export to the next
+    assert len(set(listings[0])) == 4 == len(list((tmp_path / "out" / "masks").iterdir()))
+    assert entries[ids["s_1"]] == "masks/s_1.png"  # a safe name stays as it is
+    assert entries[ids["s 1"]] == f"masks/s_1-{ids['s 1']}.png"
+    assert entries[ids["s(1)"]] == f"masks/s_1-{ids['s(1)']}.png"
+    assert entries[ids["s_1-7"]] == f"masks/s_1-7-{ids['s_1-7']}.png"
+    r = client.get(f"/api/v1/scans/{ids['s 1']}/export/mask.png", headers=curator.headers)
+    assert f'filename="s_1-{ids["s 1"]}.png"' in r.headers["content-disposition"]
