@@ -65,6 +65,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         default=24.0,
         help="keep younger blobs: a running ingest or job may not have recorded them yet",
     )
+    gc.add_argument(
+        "--temp-min-age-h",
+        type=float,
+        default=None,
+        help="also delete temp files and folders (data_dir/tmp) that killed uploads and jobs left, "
+        "untouched this long and held by no live process (default: SPHERELABEL_TEMP_MAX_AGE_H, 6)",
+    )
     gc.add_argument("--dry-run", action="store_true", help="count what would go, delete nothing")
     gc.add_argument(
         "--allow-empty",
@@ -264,28 +271,35 @@ def _storage_gc(args: argparse.Namespace) -> int:
     from server.settings import get_settings
     from server.storage import Storage
 
-    if args.min_age_h < 0:
-        raise ConfigError("--min-age-h must be >= 0")
+    if args.min_age_h < 0 or (args.temp_min_age_h is not None and args.temp_min_age_h < 0):
+        raise ConfigError("--min-age-h and --temp-min-age-h must be >= 0")
     settings = get_settings()
+    temp_age_h = settings.temp_max_age_h if args.temp_min_age_h is None else args.temp_min_age_h
     if settings.database_missing:
         raise ConfigError("no SphereLabel database in the data dir", path=settings.data_dir)
     db = Database.from_settings(settings)
+    storage = Storage(settings.data_dir)
     try:
         with db.session_factory() as session:
             done = collect_garbage(
                 session,
-                Storage(settings.data_dir),
+                storage,
                 min_age_s=args.min_age_h * 3600,
                 dry_run=args.dry_run,
                 allow_empty=args.allow_empty,
             )
     finally:
         db.dispose()
+    swept = storage.sweep_temp(min_age_s=temp_age_h * 3600, dry_run=args.dry_run)
     verb = "would delete" if args.dry_run else "deleted"
     print(
         f"{done.blobs} blobs ({done.blob_bytes / 2**20:.1f} MiB): {verb} {done.deleted} "
         f"unreferenced ({done.deleted_bytes / 2**20:.1f} MiB); kept {done.young} unreferenced "
         f"younger than {args.min_age_h:g} h"
+    )
+    print(
+        f"temp: {verb} {swept.deleted} left-over entries ({swept.deleted_bytes / 2**20:.1f} MiB); "
+        f"kept {swept.live} in use and {swept.young} younger than {temp_age_h:g} h"
     )
     return 0
 

@@ -9,6 +9,13 @@ fsynced), so a crash leaves the whole blob or nothing. Uploaded scans are stored
 Blobs no row refers to any more (a deleted scan's files) are removed only by ``remove_unreferenced``
 (``spherelabel storage gc``), under an exclusive lock that every blob write takes shared: a write
 that finds its blob already stored refreshes the file's mtime, so the collector sees it as young.
+
+``tmp/`` holds what is being written: ``blob-*`` files of uploads and stores, ``work-*`` folders of
+ingests and trainings (checkpoints), exports on their way out. A killed process leaves them
+behind; ``sweep_temp`` (``storage gc`` and every worker start) deletes those untouched for a given
+age. A live writer holds a Unix lock on its temp file (``blob-*``) or on the ``.live`` file inside
+its folder (``work-*``), released by the kernel when the process dies, so a sweep never takes one
+that is still in use, however long a training runs.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import hashlib
 import io
 import os
 import re
+import shutil
 import tempfile
 import time
 from collections.abc import Iterator
@@ -38,6 +46,16 @@ _CHUNK = 1 << 20
 class BlobRef:
     sha256: str
     size: int
+
+
+@dataclass(frozen=True)
+class Swept:
+    """What ``sweep_temp`` removed (or, in a dry run, would remove) and what it left alone."""
+
+    deleted: int
+    deleted_bytes: int
+    live: int
+    young: int
 
 
 @dataclass(frozen=True)
@@ -67,6 +85,7 @@ class BlobWriter:
         self._limit = limit
         self._hash = hashlib.sha256()
         fd, name = tempfile.mkstemp(dir=storage.tmp_dir, prefix="blob-")
+        fcntl.flock(fd, fcntl.LOCK_EX)  # live: ``sweep_temp`` leaves it alone until closed
         self.temp_path = Path(name)
         self._fh: BinaryIO = os.fdopen(fd, "wb")
         self.size = 0
@@ -228,6 +247,73 @@ class Storage:
         os.replace(name, target)
         return target
 
-    def temp_dir(self) -> tempfile.TemporaryDirectory[str]:
-        """A scratch folder inside the data dir (same file system as the blobs)."""
-        return tempfile.TemporaryDirectory(dir=self.tmp_dir, prefix="work-")
+    @contextmanager
+    def temp_dir(self) -> Iterator[str]:
+        """A scratch folder inside the data dir (same file system as the blobs), removed on exit;
+        locked while in use (its ``.live`` file) so ``sweep_temp`` never takes it."""
+        path = Path(tempfile.mkdtemp(dir=self.tmp_dir, prefix="work-"))
+        try:
+            with open(path / LIVE_FILE, "wb") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                yield str(path)
+        finally:
+            shutil.rmtree(path, ignore_errors=True)
+
+    # -- temp sweep --------------------------------------------------------------------------
+    def sweep_temp(self, *, min_age_s: float, dry_run: bool = False) -> Swept:
+        """Delete what killed processes left in ``tmp/``: entries untouched for ``min_age_s``
+        (a folder counts its newest file) that no live process holds locked."""
+        deleted = deleted_bytes = live = young = 0
+        cutoff = time.time() - min_age_s
+        for entry in sorted(self.tmp_dir.iterdir()):
+            try:
+                lock_target = entry / LIVE_FILE if entry.is_dir() else entry
+                if _held(lock_target):
+                    live += 1
+                    continue
+                newest, size = _newest_and_size(entry)
+                if newest > cutoff:
+                    young += 1
+                    continue
+                if not dry_run:
+                    if entry.is_dir():
+                        shutil.rmtree(entry)
+                    else:
+                        entry.unlink()
+            except FileNotFoundError:  # its owner finished and removed it meanwhile
+                continue
+            deleted, deleted_bytes = deleted + 1, deleted_bytes + size
+        return Swept(deleted, deleted_bytes, live, young)
+
+
+LIVE_FILE = ".live"
+
+
+def _held(path: Path) -> bool:
+    """Whether another open file description holds a lock on ``path`` (False if it is absent)."""
+    try:
+        with open(path, "rb") as fh:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            return False
+    except FileNotFoundError:
+        return False
+
+
+def _newest_and_size(entry: Path) -> tuple[float, int]:
+    """(newest mtime, total bytes) of a file, or of a folder and everything inside it."""
+    stat = entry.stat()
+    if not entry.is_dir():
+        return stat.st_mtime, stat.st_size
+    newest, size = stat.st_mtime, 0
+    for root, _dirs, files in os.walk(entry):
+        for name in files:
+            try:
+                st = os.stat(os.path.join(root, name))
+            except FileNotFoundError:
+                continue
+            newest, size = max(newest, st.st_mtime), size + st.st_size
+    return newest, size

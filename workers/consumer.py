@@ -121,6 +121,13 @@ def run_worker(settings: Settings, config: WorkerConfig) -> int:
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     if settings.migrate_on_start:
         upgrade(ctx.db.engine)
+    swept = ctx.storage.sweep_temp(min_age_s=settings.temp_max_age_h * 3600)
+    if swept.deleted:
+        log.info(
+            "removed %d temp entries (%.1f MiB) that killed jobs or uploads left",
+            swept.deleted,
+            swept.deleted_bytes / 2**20,
+        )
     report = sweep(ctx, build_huey(settings.huey_url, poll_s=config.poll_s))
     log.info(
         "startup sweep: %d re-queued, %d failed, %d enqueued",
