@@ -70,6 +70,12 @@ class WorkerConfig(BaseSettings):
     )
     sweep_s: float = Field(default=5.0, gt=0, description="how often the reaper sweeps")
     poll_s: float = Field(default=1.0, gt=0, description="longest wait between queue polls")
+    queue_retry_max_s: float = Field(
+        default=30.0,
+        gt=0,
+        description="a queue that does not answer at start is retried with doubling waits up "
+        "to this long between tries, until it answers or the worker is stopped",
+    )
     progress_every_s: float = Field(
         default=0.5, ge=0, description="least time between progress writes of a job"
     )

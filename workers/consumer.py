@@ -103,13 +103,38 @@ def _take(ctx: WorkerContext, job_id: int) -> None:
     run_job(ctx, job_id)
 
 
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
+
+
 def _sweep_loop(ctx: WorkerContext, stop: threading.Event) -> None:
     huey = build_huey(ctx.settings.huey_url, poll_s=ctx.config.poll_s)
     while not stop.wait(ctx.config.sweep_s):
         try:
             sweep(ctx, huey)
-        except Exception:  # the database may be briefly away; the next sweep retries
-            log.exception("sweep failed")
+        except Exception as exc:  # the database or queue may be briefly away: the next retries
+            log.warning("sweep failed (%s); the next one retries", _first_line(exc))
+
+
+def wait_for_queue(huey: Huey, url: str, *, max_wait_s: float, stop: threading.Event) -> bool:
+    """Poll the queue until it answers (True) or ``stop`` is set (False): one line per failed
+    try, waiting 1, 2, 4 … up to ``max_wait_s`` seconds between tries."""
+    wait = 1.0
+    while True:
+        try:
+            huey.pending_count()
+            return True
+        except Exception as exc:  # redis' or sqlite's own error types: any means "not there"
+            log.warning(
+                "queue %s does not answer (%s); retrying in %g s",
+                url.split("@")[-1],
+                _first_line(exc),
+                wait,
+            )
+        if stop.wait(wait):
+            return False
+        wait = min(wait * 2, max_wait_s)
 
 
 def run_worker(settings: Settings, config: WorkerConfig) -> int:
@@ -128,7 +153,22 @@ def run_worker(settings: Settings, config: WorkerConfig) -> int:
             swept.deleted,
             swept.deleted_bytes / 2**20,
         )
-    report = sweep(ctx, build_huey(settings.huey_url, poll_s=config.poll_s))
+    startup_huey = build_huey(settings.huey_url, poll_s=config.poll_s)
+    stopped = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda *_: stopped.set())
+    try:
+        answered = wait_for_queue(
+            startup_huey, settings.huey_url, max_wait_s=config.queue_retry_max_s, stop=stopped
+        )
+    except KeyboardInterrupt:
+        answered = False
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if not answered:
+        log.warning("stopped before the queue answered")
+        ctx.close()
+        return 0
+    report = sweep(ctx, startup_huey)
     log.info(
         "startup sweep: %d re-queued, %d failed, %d enqueued",
         len(report.requeued),

@@ -117,3 +117,29 @@ def queued_job_ids(huey: Huey) -> set[int]:
         if task.name == TASK_NAME and task.args:
             found.add(int(task.args[0]))
     return found
+
+
+def queue_problem(url: str, *, timeout_s: float = 2.0) -> str | None:
+    """None when the queue at ``url`` answers within ``timeout_s``, else one line saying why
+    (what ``/health`` reports; needs Huey's backend libraries only)."""
+    try:
+        backend, target, _ = parse_queue_url(url)
+        if backend == "sqlite":
+            import sqlite3
+
+            with sqlite3.connect(target, timeout=timeout_s) as conn:
+                conn.execute("SELECT 1")
+            return None
+        import redis
+
+        client = redis.Redis.from_url(
+            target, socket_connect_timeout=timeout_s, socket_timeout=timeout_s
+        )
+        try:
+            client.ping()
+        finally:
+            client.close()
+        return None
+    except Exception as exc:  # the backend's own error types: any means it does not answer
+        text = str(exc).strip().splitlines()
+        return f"{type(exc).__name__}: {text[0] if text else 'no answer'}"
