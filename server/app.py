@@ -16,12 +16,14 @@ from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 from starlette.types import Scope
 
+from . import api_doc
 from .db.migrate import upgrade
 from .db.session import Database
 from .deps import API_PREFIX, required_role
 from .errors import install_handlers
 from .limits import BodyLimit
 from .login_guard import LoginGuard
+from .options import Options
 from .routes import (
     auth,
     events,
@@ -125,7 +127,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         default_bytes=settings.max_request_bytes,
         upload_bytes=settings.max_upload_bytes,
     )
-    app.add_middleware(SecurityHeaders)  # outermost: also on the body limit's 413s
+    app.add_middleware(Options, spec=lambda: app.openapi())
+    app.add_middleware(SecurityHeaders)  # outside the body limit: also on its 413s
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,
@@ -137,6 +140,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for router in ROUTERS:
         _document_roles(router)
         app.include_router(router, prefix=API_PREFIX)
+    api_doc.install(app)
     frontend = _frontend_dir(settings)
     if frontend is not None:
         app.mount("/", FrontendFiles(directory=frontend, html=True), name="frontend")

@@ -185,7 +185,7 @@ def _as_problem(exc: Exception) -> tuple[int, dict[str, Any], dict[str, str] | N
     raise TypeError(f"no Problem for {type(exc).__name__}")  # only the kinds installed below
 
 
-async def _problem_response(request: Request, exc: Exception) -> JSONResponse:
+async def problem_response(request: Request, exc: Exception) -> JSONResponse:
     status, body, headers = _as_problem(exc)
     return JSONResponse(body, status_code=status, headers=headers)
 
@@ -211,15 +211,9 @@ def install_handlers(app: FastAPI) -> None:
     """Answer the API's, the core's and the database's errors as a JSON Problem."""
     from fastapi.exceptions import RequestValidationError
 
-    from .validation import validation_response
+    from .validation import http_problem_response, validation_response
 
-    for kind in (
-        ApiError,
-        SphereLabelError,
-        DataError,
-        OperationalError,
-        OverflowError,
-        StarletteHTTPException,
-    ):
-        app.add_exception_handler(kind, _problem_response)
+    for kind in (ApiError, SphereLabelError, DataError, OperationalError, OverflowError):
+        app.add_exception_handler(kind, problem_response)
+    app.add_exception_handler(StarletteHTTPException, http_problem_response)
     app.add_exception_handler(RequestValidationError, validation_response)

@@ -1,9 +1,9 @@
 """Request-validation errors as Problems, after authentication.
 
 FastAPI parses a JSON or multipart body before it runs an operation's dependencies, so a malformed
-body would be answered 422 before the token is looked at. ``validation_response`` puts the guard
-first again: on a protected operation a missing or invalid token is 401 and a role too low 403,
-whatever the body; only an authorised caller learns what is wrong with the request.
+body would be answered 422 (400 for multipart) before the token is looked at. These handlers put
+the guard first again: on a protected operation a missing or invalid token is 401 and a role too
+low 403, whatever the body; only an authorised caller learns what is wrong with the request.
 """
 
 from __future__ import annotations
@@ -11,12 +11,13 @@ from __future__ import annotations
 from fastapi.exceptions import RequestValidationError
 from fastapi.routing import APIRoute
 from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import Request
 from starlette.responses import JSONResponse
 
 from .db import Role
 from .deps import required_role, user_for_token
-from .errors import ApiError, Forbidden, validation_problem
+from .errors import ApiError, Forbidden, problem_response, validation_problem
 
 
 def _bearer(request: Request) -> str | None:
@@ -36,15 +37,30 @@ def _authorise(request: Request, role: Role) -> None:
         )
 
 
-async def validation_response(request: Request, exc: Exception) -> JSONResponse:
-    assert isinstance(exc, RequestValidationError)
+async def _guard_problem(request: Request) -> JSONResponse | None:
+    """The 401/403 a protected operation owes this request, or None (public, or authorised)."""
     route = request.scope.get("route")
     role = required_role(route.dependant) if isinstance(route, APIRoute) else None
-    if role is not None:
-        try:
-            await run_in_threadpool(_authorise, request, Role(role))
-        except ApiError as problem:
-            return JSONResponse(
-                problem.body(), status_code=problem.status, headers=problem.headers()
-            )
+    if role is None:
+        return None
+    try:
+        await run_in_threadpool(_authorise, request, Role(role))
+    except ApiError as problem:
+        headers = problem.headers()
+        return JSONResponse(problem.body(), status_code=problem.status, headers=headers)
+    return None
+
+
+async def validation_response(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    if (guard := await _guard_problem(request)) is not None:
+        return guard
     return JSONResponse(validation_problem(list(exc.errors())), status_code=422)
+
+
+async def http_problem_response(request: Request, exc: Exception) -> JSONResponse:
+    """HTTP errors as Problems; a 400 of the body parser (malformed multipart) after the guard."""
+    assert isinstance(exc, StarletteHTTPException)
+    if exc.status_code == 400 and (guard := await _guard_problem(request)) is not None:
+        return guard
+    return await problem_response(request, exc)

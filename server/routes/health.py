@@ -35,7 +35,7 @@ def _database_check(db: DatabaseDep) -> tuple[Check, str | None]:
             conn.execute(sa.text("SELECT 1"))
         return Check(ok=True), current_revision(db.engine)
     except SQLAlchemyError as exc:
-        first = str(exc.orig if getattr(exc, "orig", None) else exc).strip().splitlines()
+        first = str(getattr(exc, "orig", None) or exc).strip().splitlines()
         return Check(ok=False, detail=f"{type(exc).__name__}: {first[0] if first else ''}"), None
 
 

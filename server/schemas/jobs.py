@@ -8,11 +8,9 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..db import JobStatus, JobType
-from .ids import MAX_ID
+from .ids import MAX_ID, Flag
 
 Ids = Annotated[list[Annotated[int, Field(ge=1, le=MAX_ID)]], Field(max_length=10_000)]
-Flag = Annotated[bool, Field(strict=True)]
-"""A JSON boolean: ``true``/``false`` only (not 1, "yes" or "true" as a string)."""
 
 MemberName = Literal[
     "unetpp_r34",

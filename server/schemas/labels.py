@@ -8,7 +8,7 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..db import LabelSource
-from .ids import MAX_ID
+from .ids import MAX_ID, Flag
 
 
 class Region(BaseModel):
@@ -84,7 +84,7 @@ class AcceptRequest(BaseModel):
     )
     region: Region | None = None
     min_confidence: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
-    only_unlabelled: bool = Field(False, description="leave pixels that carry a class alone")
+    only_unlabelled: Flag = Field(False, description="leave pixels that carry a class alone")
     message: Annotated[str, Field(max_length=2000)] = ""
 
     @model_validator(mode="after")

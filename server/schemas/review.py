@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..db import Resolution, ReviewStatus
-from .ids import MAX_ID
+from .ids import MAX_ID, Flag
 from .labels import Region
 
 
@@ -86,7 +86,7 @@ class ResolveRequest(BaseModel):
     label_version: Annotated[int, Field(ge=1, le=MAX_ID)] | None = Field(
         None, description="the version that holds the correction (corrected)"
     )
-    accept_pseudo: bool = Field(
+    accept_pseudo: Flag = Field(
         False, description="accepted: also copy the pseudo-label into the mask inside the region"
     )
     note: Annotated[str, Field(max_length=2000)] = ""

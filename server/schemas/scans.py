@@ -8,6 +8,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..db import JobStatus, ScanStatus
+from .ids import Flag
 
 ScanName = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9 _./()-]{0,199}$")]
 
@@ -21,7 +22,7 @@ class ScanImport(BaseModel):
         description="file path relative to the server's import folder"
     )
     name: ScanName | None = Field(None, description="scan name; default: the reader's (file stem)")
-    import_labels: bool = Field(
+    import_labels: Flag = Field(
         True,
         description="the file's labels become label version 1; false keeps them only as the "
         "ground-truth layer",

@@ -8,6 +8,7 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..db import Role, TokenKind
+from .ids import Flag
 
 UserName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.@-]{1,64}$", examples=["ana"])]
 Password = Annotated[str, Field(min_length=8, max_length=256, examples=["correct horse battery"])]
@@ -44,7 +45,7 @@ class UserCreate(BaseModel):
 class UserUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"role": "curator"}]})
     role: Role | None = None
-    active: bool | None = None
+    active: Flag | None = None
     password: Password | None = None
 
 

@@ -1,4 +1,5 @@
-"""Property-based API fuzzing (schemathesis, bounded): no generated request gets a 500.
+"""Property-based API fuzzing (schemathesis, bounded): no generated request gets a 500, and every
+4xx answer is a Problem (``detail`` and ``code`` strings), request-validation errors included.
 
 It runs against its own app and database per backend (the fuzzer deletes and deactivates at
 random), as an admin, in-process through ASGI. Live event streams are left out: they stay open
@@ -90,6 +91,19 @@ def _fresh_admin_headers(state: Any, admin: Account) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 
 
+def _is_problem(response: Any) -> bool:
+    """A JSON body ``{"detail": str, "code": str, ...}`` (the documented Problem schema)."""
+    try:
+        body = response.json()
+    except ValueError:
+        return False
+    return (
+        isinstance(body, dict)
+        and isinstance(body.get("detail"), str)
+        and isinstance(body.get("code"), str)
+    )
+
+
 def test_no_request_gets_a_server_error(
     api_schema: schemathesis.BaseSchema, fuzz_admin: Account
 ) -> None:
@@ -113,11 +127,11 @@ def test_no_request_gets_a_server_error(
         )
         def check(case: schemathesis.Case) -> None:
             response = case.call(headers=auth)
+            where = f"{case.method} {case.formatted_path} {case.query} -> {response.status_code}"
             if response.status_code >= 500:
-                failures.append(
-                    f"{case.method} {case.formatted_path} {case.query} -> "
-                    f"{response.status_code}: {response.text[:300]}"
-                )
+                failures.append(f"{where}: {response.text[:300]}")
+            elif response.status_code >= 400 and not _is_problem(response):
+                failures.append(f"{where}, not a Problem: {response.text[:300]}")
 
         check()
     assert not failures, "\n".join(failures[:20])
