@@ -18,11 +18,12 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from .registry import DEMO_ENSEMBLE, parse_member_list
+
+if TYPE_CHECKING:
+    import numpy as np
 
 KITTI_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "semantickitti"
 
@@ -85,6 +86,8 @@ def project_scan(scan: Any, grid: Any, stack: str, feature_params: Any) -> Any:
 
 def _evaluate(stats: list[Any], samples: list[Any], schema: Any, baseline: int) -> dict[str, Any]:
     """Pooled test scores of the ensemble, of each member and of the constant predictor."""
+    import numpy as np
+
     from spherelabel import metrics
 
     k, void = schema.num_classes, schema.void
@@ -240,6 +243,7 @@ def _experiment(
     tiles: Any,
     budget_s: float,
 ) -> dict[str, Any]:
+    import numpy as np
     import torch
 
     from .infer import predict_sample
