@@ -310,11 +310,27 @@ def seeded(live_server: LiveServer, tmp_path_factory: pytest.TempPathFactory) ->
     return _seed(live_server, tokens, tmp_path_factory.mktemp("e2e-scans"))
 
 
+class CspBypassingBrowser:
+    """The shared browser whose contexts ignore the app's Content-Security-Policy unless a test
+    asks for it (``bypass_csp=False``): Playwright's ``wait_for_function`` polls its predicate
+    with ``eval`` in the page, which the policy forbids. test_csp.py runs the app under it."""
+
+    def __init__(self, browser: Any) -> None:
+        self._browser = browser
+
+    def new_context(self, **options: Any) -> Any:
+        options.setdefault("bypass_csp", True)
+        return self._browser.new_context(**options)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._browser, name)
+
+
 @pytest.fixture(scope="session")
 def browser() -> Iterator[Any]:
     from tests.frontend import browser as shared
 
-    yield shared.acquire()
+    yield CspBypassingBrowser(shared.acquire())
     shared.release()
 
 

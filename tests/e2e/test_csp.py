@@ -4,6 +4,7 @@ response carries the security headers."""
 
 from __future__ import annotations
 
+import time
 import urllib.request
 from typing import Any
 
@@ -22,6 +23,15 @@ document.addEventListener("securitypolicyviolation", (e) => {
 """
 
 
+def wait_until(page: Any, expression: str, timeout_s: float = 30.0) -> None:
+    """Poll ``expression`` from here (``wait_for_function`` evaluates it with the page's eval,
+    which the CSP under test forbids)."""
+    deadline = time.monotonic() + timeout_s
+    while not page.evaluate(expression):
+        assert time.monotonic() < deadline, f"timed out waiting for {expression}"
+        time.sleep(0.1)
+
+
 def violations(page: Any, console: list[str]) -> list[str]:
     return list(page.evaluate("window.__csp")) + [
         m for m in console if "Content Security Policy" in m or "Refused to" in m
@@ -31,7 +41,7 @@ def violations(page: Any, console: list[str]) -> list[str]:
 def test_no_csp_violation_while_logging_in_painting_reviewing_and_opening_jobs(
     seeded: Seeded, browser: Any
 ) -> None:
-    ctx = browser.new_context(viewport=VIEW)
+    ctx = browser.new_context(viewport=VIEW, bypass_csp=False)  # the policy applies here
     ctx.add_init_script(COLLECT)
     console: list[str] = []
     ctx.on("console", lambda msg: console.append(msg.text))
@@ -45,7 +55,7 @@ def test_no_csp_violation_while_logging_in_painting_reviewing_and_opening_jobs(
 
     page.goto(f"{url}/#/scan/{seeded.scan['id']}")
     page.wait_for_selector("#view[data-view=annotate]", timeout=30_000)
-    page.wait_for_function("window.__annotate !== undefined")
+    wait_until(page, "window.__annotate !== undefined")
     x0, y0 = page.evaluate("window.__annotate.toClient(10, 40)")
     x1, y1 = page.evaluate("window.__annotate.toClient(10, 60)")
     page.keyboard.press("2")
