@@ -11,17 +11,19 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import APIRouter, FastAPI
-from fastapi.dependencies.models import Dependant
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
 from starlette.types import Scope
 
+from . import api_doc
 from .db.migrate import upgrade
 from .db.session import Database
-from .deps import API_PREFIX, project_guard
+from .deps import API_PREFIX, project_guard, required_role
 from .errors import install_handlers
 from .limits import BodyLimit
+from .login_guard import LoginGuard
+from .options import Options
 from .routes import (
     auth,
     events,
@@ -39,6 +41,7 @@ from .routes import (
     users,
 )
 from .routes.caching import set_memory_budget
+from .security_headers import SecurityHeaders
 from .settings import Settings, get_settings
 from .storage import Storage
 
@@ -70,21 +73,10 @@ in the project (members only: others get 404, admins pass). Errors are JSON
 """
 
 
-def _required_role(dependant: Dependant) -> str | None:
-    for dep in dependant.dependencies:
-        role = getattr(dep.call, "required_role", None)
-        if role is not None:
-            return str(role.value)
-        found = _required_role(dep)
-        if found:
-            return found
-    return None
-
-
 def _document_roles(router: APIRouter) -> None:
     for route in router.routes:
         if isinstance(route, APIRoute):
-            role = _required_role(route.dependant)
+            role = required_role(route.dependant)
             if role and "x-required-role" not in (route.openapi_extra or {}):  # once per process
                 scoped = project_guard(route.dependant) is not None
                 extra = {"x-required-role": role, **({"x-project-scoped": True} if scoped else {})}
@@ -136,6 +128,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.db = db
     app.state.storage = Storage(settings.data_dir)
+    app.state.login_guard = LoginGuard.from_settings(settings)
     set_memory_budget(settings.file_cache_mb * 2**20)
     install_handlers(app)
     app.add_middleware(
@@ -143,6 +136,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         default_bytes=settings.max_request_bytes,
         upload_bytes=settings.max_upload_bytes,
     )
+    app.add_middleware(Options, spec=lambda: app.openapi())
+    app.add_middleware(SecurityHeaders)  # outside the body limit: also on its 413s
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,
@@ -154,6 +149,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for router in ROUTERS:
         _document_roles(router)
         app.include_router(router, prefix=API_PREFIX)
+    api_doc.install(app)
     frontend = _frontend_dir(settings)
     if frontend is not None:
         app.mount("/", FrontendFiles(directory=frontend, html=True), name="frontend")

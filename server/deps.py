@@ -113,6 +113,18 @@ AccessToken = Annotated[
 ]
 
 
+def required_role(dependant: Dependant) -> str | None:
+    """The role an operation's guard needs (``required_role`` of the first guard found)."""
+    for dep in dependant.dependencies:
+        role = getattr(dep.call, "required_role", None)
+        if role is not None:
+            return str(role.value)
+        found = required_role(dep)
+        if found:
+            return found
+    return None
+
+
 def _role_guard(role: Role) -> Callable[[User], Coroutine[None, None, User]]:
     async def guard(user: User) -> User:
         if not user.role.allows(role):
