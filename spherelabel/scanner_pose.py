@@ -22,7 +22,7 @@ minimises ``score = dispersion + HIDDEN_WEIGHT * hidden``:
   scanners has far more).
 
 The search starts from seeds above the lowest points under the middle of the cloud, runs a
-pattern search (six axis steps, a parabola through each axis' three values) on 16 k points and
+compass search (the best of six axis steps, the step halved when none improves) on 16 k points and
 4° cells down to 0.25 m steps, then on 32 k points and 1° cells down to 5 cm, then on the full
 sample down to 2 cm. Each evaluation
 is one parallel numba pass over the sample per candidate; cells come from lookup tables on
@@ -265,7 +265,7 @@ def _score(stats: np.ndarray) -> np.ndarray:
 
 @dataclass
 class _Search:
-    """One pattern search's state (positions relative to the sample's mean)."""
+    """One compass search's state (positions relative to the sample's mean)."""
 
     pts: np.ndarray
     cell_deg: float
@@ -276,26 +276,16 @@ class _Search:
         return _score(_likeness(self.pts, centres, self.cell_deg))
 
     def run(self, start: np.ndarray, step: float, min_step: float) -> np.ndarray:
-        """Pattern search from ``start`` with axis steps halving from ``step`` to ``min_step``."""
+        """Compass search from ``start``: the best of the six axis steps while it improves,
+        else half the step, down to ``min_step``. The six candidates are scored in one
+        parallel pass."""
         centre = np.asarray(start, dtype=np.float64)
         best = float(self.scores(centre[None])[0])
         while step >= min_step and self.evaluations < MAX_EVALUATIONS:
             around = centre + step * _AXES
             f = self.scores(around)
-            plus, minus = f[:3], f[3:]
-            curvature = plus + minus - 2 * best
-            safe = np.where(curvature > 0, curvature, 1.0)
-            move = np.where(
-                curvature > 0, 0.5 * step * (minus - plus) / safe, np.sign(minus - plus) * step
-            )
-            vertex = centre + np.clip(move, -step, step)
-            fv = float(self.scores(vertex[None])[0])
             j = int(np.argmin(f))
-            if fv < best and fv <= f[j]:
-                centre, best = vertex, fv
-                if np.abs(move).max() < 0.5 * step:
-                    step /= 2
-            elif f[j] < best:
+            if f[j] < best:
                 centre, best = around[j], float(f[j])
             else:
                 step /= 2
