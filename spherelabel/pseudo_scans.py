@@ -183,6 +183,8 @@ def pseudo_scans(
                 xyz=(part.world_xyz() - centre).astype(np.float32),
                 offset=centre,
                 pose=pose,
+                pose_provenance="given",  # the centre was chosen (or detected), not scanned
+                pose_estimate=None,
                 name=f"{scan.name}/pseudo{k}",
                 report=replace(
                     part.report,

@@ -69,6 +69,7 @@ def test_pseudo_scans_split_by_nearest_centre_and_recentre(plot: Scan) -> None:
     for k, part in enumerate(parts):
         np.testing.assert_allclose(part.offset[2], mean_z, atol=1e-6)
         np.testing.assert_allclose(part.pose[:3, 3], part.offset)
+        assert part.pose_provenance == "given"
         np.testing.assert_allclose(part.scanner_xyz(), part.xyz, atol=1e-6)
         xy = part.world_xyz()[:, :2]
         d = np.hypot(xy[:, None, 0] - centres[None, :, 0], xy[:, None, 1] - centres[None, :, 1])
