@@ -10,7 +10,7 @@ A single-position TLS scan is the set of first hits of beams cast on a regular a
    a clearly nearer one in the same direction. Seen from below the ground, or from beside a trunk,
    the nearer surface covers points that the scanner saw.
 
-``estimate_scanner_position`` measures both on a random sample of the points (65,536 at most;
+``estimate_scanner_position`` measures both on a random sample of the points (49,152 at most;
 the coordinates are float32 relative to the sample's mean, so a UTM offset costs nothing) and
 minimises ``score = dispersion + HIDDEN_WEIGHT * hidden``:
 
@@ -23,10 +23,10 @@ minimises ``score = dispersion + HIDDEN_WEIGHT * hidden``:
 
 The search starts from seeds above the lowest points under the middle of the cloud, runs a
 compass search (the best of six axis steps, the step halved when none improves) on 16 k points and
-4° cells down to 0.25 m steps, then on 32 k points and 1° cells down to 5 cm, then on the full
-sample down to 2 cm. Each evaluation
-is one parallel numba pass over the sample per candidate; cells come from lookup tables on
-cos(zenith) and a diamond angle, so no arctangent is taken.
+4° cells down to 0.25 m steps, then on 32 k points and 1° cells down to 5 cm steps, then on the
+whole sample at 5 cm steps. Each evaluation is one parallel numba pass over the sample per
+candidate; cells come from lookup tables on cos(zenith) and a diamond angle, so no arctangent is
+taken. The Riegl scan of the tests lands within 5 cm.
 
 The estimate is *convincing* when the cloud looks like one scan from there: dispersion at most
 ``MAX_DISPERSION``, hidden share at most ``MAX_HIDDEN``, and a minimum that is sharp (every
@@ -56,7 +56,7 @@ PROVENANCES = ("file", "given", "estimated")
 """``Scan.pose_provenance`` values: read from the file (or the file is in the scanner's own
 frame), given by the user, estimated from the points."""
 
-SAMPLE_POINTS = 65_536
+SAMPLE_POINTS = 49_152
 COARSE_POINTS = 16_384
 COARSE_CELL_DEG = 4.0
 FINE_CELL_DEG = 1.0
