@@ -303,3 +303,28 @@ def test_export_reads_given_poses_and_label_maps_back(
     assert cloud.scan.labels is not None
     assert np.bincount(cloud.scan.labels, minlength=256)[[1, 2, 255]].tolist() == [500, 250, 250]
     assert cloud.schema.name == "forestsemantic"
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_npz_and_text_labels_are_remapped_too(
+    suffix: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rng = np.random.default_rng(8)
+    xyz = rng.uniform(-10, 10, (600, 3))
+    ids = np.repeat([1000, 2000, 3000], 200)
+    path = tmp_path / f"lab{suffix}"
+    if suffix == ".npz":
+        np.savez(path, xyz=xyz, labels=ids)
+    else:
+        rows = "\n".join(
+            f"{x:.3f},{y:.3f},{z:.3f},{i}" for (x, y, z), i in zip(xyz, ids, strict=True)
+        )
+        path.write_text("x,y,z,label\n" + rows + "\n")
+    err = _fails(["info", str(path)], capsys)
+    assert "label ids [1000, 2000, 3000]" in err
+    mapping = tmp_path / "map.csv"
+    mapping.write_text("1000,1\n2000,2\n3000,255\n")
+    code, stdout, err = _run(["info", str(path), "--json", "--label-map", str(mapping)], capsys)
+    assert code == 0, err
+    (info,) = json.loads(stdout)["scans"]
+    assert info["labels"]["classes"] == {"1": 200, "2": 200} and info["labels"]["unlabelled"] == 200
