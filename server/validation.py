@@ -16,8 +16,9 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse
 
 from .db import Role
-from .deps import required_role, user_for_token
-from .errors import ApiError, Forbidden, problem_response, validation_problem
+from .deps import project_guard, required_role, user_for_token
+from .errors import ApiError, Forbidden, NotFound, problem_response, validation_problem
+from .services import members as members_service
 
 
 def _bearer(request: Request) -> str | None:
@@ -25,11 +26,24 @@ def _bearer(request: Request) -> str | None:
     return token.strip() or None if scheme.lower() == "bearer" else None
 
 
-def _authorise(request: Request, role: Role) -> None:
-    """Unauthorized/Forbidden unless the request's token belongs to a user with ``role``."""
+def _authorise(request: Request, route: APIRoute, role: Role) -> None:
+    """Unauthorized/Forbidden/NotFound unless the request's token belongs to a user with ``role``
+    (on a project-scoped operation: the role in the project the path names, as its guard checks;
+    a project named in the body is checked after validation)."""
     db = request.app.state.db
+    guard = project_guard(route.dependant)
     with db.session_factory() as session:
         user = user_for_token(session, request.app.state.settings, _bearer(request))
+        if guard is not None:
+            scope = getattr(guard, "scope", None)
+            if scope is not None:
+                raw = str(request.path_params.get(f"{scope}_id", ""))
+                if not raw.isdigit():
+                    raise NotFound(f"{scope} {raw!r} does not exist")
+                members_service.require_for(
+                    session, user=user, scope=scope, ident=int(raw), role=role
+                )
+            return
     if not user.role.allows(role):
         raise Forbidden(
             f"this needs the {role.value} role; {user.name!r} is {user.role.value}",
@@ -40,11 +54,10 @@ def _authorise(request: Request, role: Role) -> None:
 async def _guard_problem(request: Request) -> JSONResponse | None:
     """The 401/403 a protected operation owes this request, or None (public, or authorised)."""
     route = request.scope.get("route")
-    role = required_role(route.dependant) if isinstance(route, APIRoute) else None
-    if role is None:
+    if not isinstance(route, APIRoute) or (role := required_role(route.dependant)) is None:
         return None
     try:
-        await run_in_threadpool(_authorise, request, Role(role))
+        await run_in_threadpool(_authorise, request, route, Role(role))
     except ApiError as problem:
         headers = problem.headers()
         return JSONResponse(problem.body(), status_code=problem.status, headers=headers)

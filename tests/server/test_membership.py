@@ -420,3 +420,24 @@ def test_two_curators_demoting_each_other_at_once_leave_one(
         for who in (curator, other):  # both curators again for the next round
             r = client.post(url, json={"user": who.name, "role": "curator"}, headers=admin_headers)
             assert r.status_code == 200
+
+
+def test_a_malformed_body_is_judged_by_the_role_in_the_project(
+    client: TestClient, curator: Account, synthetic_ply: Path
+) -> None:
+    """Before a malformed body is reported (422), the caller is checked as the route's guard
+    would: by the role in the project the path names, so a project curator who is a global
+    annotator learns what is wrong, a project annotator gets 403 and an outsider 404."""
+    _, sid, people = _project_with_scan(client, curator, synthetic_ply)
+    bad = b'{"scanner_position": [1, 2'
+    expect = {"boss": 422, "ann": 403, "outsider": 404, "admin": 422}
+    for who, status in expect.items():
+        headers = {**people[who].headers, "content-type": "application/json"}
+        r = client.patch(f"{API}/scans/{sid}", content=bad, headers=headers)
+        assert r.status_code == status, (who, r.text)
+    r = client.patch(
+        f"{API}/scans/abc",
+        content=bad,
+        headers={**people["boss"].headers, "content-type": "application/json"},
+    )
+    assert r.status_code in (404, 422), r.text
