@@ -115,8 +115,9 @@ def _register_evaluate(subparsers: Any) -> None:
         "evaluate",
         help="score predictions against ground-truth masks",
         description=(
-            "oAcc, mAcc, per-class IoU, mIoU with and without Void, and AUPRC of the uncertainty "
-            "maps against the error mask, per scan and pooled over all scans."
+            "oAcc, mAcc and mIoU with and without Void, per-class IoU, and AUPRC of the "
+            "uncertainty maps against the error mask beside the error rate (the AUPRC of a "
+            "chance detector), per scan and pooled over all scans."
         ),
     )
     p.add_argument("--pred", type=Path, required=True, metavar="DIR", help="`predict` output")

@@ -156,12 +156,13 @@ def score_predictions(
     """Pooled scores over the samples' labelled pixels (255 ignored), as ``spherelabel evaluate``.
 
     Segmentation scores count Void pixels too (the paper's tables: mIoU with Void, and
-    ``miou_no_void``); AUPRC of mutual information and entropy against the error mask, the mean
-    mutual information and the error rate are over labelled pixels with a return.
+    ``miou_no_void``, ``oacc_no_void``); AUPRC of mutual information and entropy against the error
+    mask, the mean mutual information, the error rate (the AUPRC of a chance detector) and the ECE
+    of the ensemble confidence are over labelled pixels with a return.
     """
     k, void = schema.num_classes, schema.void
     cm = np.zeros((k, k), dtype=np.int64)
-    mi, ent, errs = [], [], []
+    mi, ent, errs, conf = [], [], [], []
     for st, s in zip(stats, samples, strict=True):
         if s.labels is None:
             continue
@@ -172,6 +173,7 @@ def score_predictions(
             keep &= s.labels != void
         mi.append(st.mutual_info[keep])
         ent.append(st.entropy[keep])
+        conf.append(st.confidence[keep])
         errs.append(errors[keep])
     out = metrics.summary(cm, void_class=void)
     err = np.concatenate(errs) if errs else np.zeros(0, bool)
@@ -181,6 +183,7 @@ def score_predictions(
         out[f"auprc_{key}"] = None if np.isnan(ap) else float(ap)
     out["mean_mi"] = float(np.concatenate(mi).mean()) if mi and err.size else None
     out["error_rate"] = float(err.mean()) if err.size else None
+    out["ece"] = metrics.calibration(np.concatenate(conf), ~err).ece if err.size else None
     return out
 
 

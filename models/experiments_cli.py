@@ -85,8 +85,9 @@ def register(subparsers: Any) -> None:
         help="simulated-annotator benchmark: correction strategies against pixels annotated",
         description=(
             "Seed a pool of scans with ground truth, then each round let an oracle annotator "
-            "label the pixels a strategy picks (uncertainty: mutual-information review regions; "
-            "entropy: predictive-entropy regions; random: random blocks of the same sizes), up "
+            "label the pixels a strategy picks (queue: the review queue's superpixel ranking; "
+            "uncertainty: mutual-information regions; entropy: predictive-entropy regions; "
+            "random: random blocks of the same sizes), up "
             "to --budget pixels, fine-tune the ensemble and score it on held-out scans. Writes "
             "simulate.json/.md/.png and data_efficiency.png/.md (mIoU against fully labelled "
             "scans) into --out."
@@ -97,8 +98,16 @@ def register(subparsers: Any) -> None:
     s.add_argument(
         "--strategy",
         action="append",
-        choices=["uncertainty", "random", "entropy"],
-        help="strategy to compare (repeat; default all three)",
+        type=_names,
+        metavar="S[,S]",
+        help="strategies to compare, comma-separated or repeated: queue (the review queue's "
+        "default ranking), uncertainty, entropy, random (default all four)",
+    )
+    s.add_argument(
+        "--seeds",
+        type=_ints,
+        metavar="N,N",
+        help="run once per seed and report mean ± sd and a noise-aware verdict (overrides --seed)",
     )
     s.add_argument("--rounds", type=int, default=3)
     s.add_argument(
@@ -243,7 +252,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     review = _validated(ReviewParams, min_area=args.min_area, top_fraction=args.top_fraction)
     params = _validated(
         SimulateParams,
-        strategies=args.strategy or ["uncertainty", "random", "entropy"],
+        strategies=_strategies(args.strategy),
         rounds=args.rounds,
         budget=args.budget,
         seed_pixels=args.seed_pixels,
@@ -279,6 +288,8 @@ def run_simulate(args: argparse.Namespace) -> int:
             )
         pool, test = samples[: args.pool], samples[args.pool : args.pool + args.test]
     work = args.out / "checkpoints" if args.keep_checkpoints else None
+    if args.seeds:
+        return _simulate_seeds(args, params, pool, test, schema)
     results = run_simulation(
         params, pool_samples=pool, test_samples=test, schema=schema, work_dir=work, log=_log
     )
@@ -291,6 +302,37 @@ def run_simulate(args: argparse.Namespace) -> int:
             f"Data efficiency (fully labelled pool scans):\n\n{efficiency_table(results)}"
         )
         _bench_doc(args, results, paths, text, ["png", "efficiency_png"])
+    return 0
+
+
+def _strategies(given: list[list[str]] | None) -> list[str]:
+    from spherelabel.oracle import STRATEGIES
+
+    if not given:
+        return list(STRATEGIES)
+    return [name for group in given for name in group]
+
+
+def _simulate_seeds(
+    args: argparse.Namespace, params: Any, pool: Any, test: Any, schema: Any
+) -> int:
+    from .simulate_seeds import round_table, run_seeds, summary_table, write_seeds
+
+    agg = run_seeds(
+        params,
+        args.seeds,
+        out=args.out,
+        log=_log,
+        pool_samples=pool,
+        test_samples=test,
+        schema=schema,
+    )
+    paths = write_seeds(agg, args.out)
+    table = summary_table(agg)
+    print(table)
+    if args.bench_doc:
+        text = f"{table}\n\nPer round (mean ± sd over seeds):\n\n{round_table(agg)}"
+        _bench_doc(args, agg, paths, text, ["png"])
     return 0
 
 

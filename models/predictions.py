@@ -170,6 +170,7 @@ def evaluate_predictions(
             scores[f"auprc_{name}"] = _clean(metrics.auprc(values, errors, mask=keep))
             pooled[name].append(values[keep])
         pooled_errors.append(errors[keep])
+        scores["error_rate"] = float(errors[keep].mean()) if keep.any() else None
         scans[pred.scan] = scores
     overall = metrics.summary(total, void_class=void)
     errors_all = np.concatenate(pooled_errors)
@@ -190,18 +191,30 @@ def report_table(report: dict[str, Any]) -> str:
     def fmt(v: Any) -> Any:
         return "–" if v is None else v
 
-    keys = ["oacc", "macc", "macc_no_void", "miou", "miou_no_void", "auprc_mi", "auprc_entropy"]
+    keys = [
+        "oacc",
+        "oacc_no_void",
+        "macc",
+        "macc_no_void",
+        "miou",
+        "miou_no_void",
+        "auprc_mi",
+        "auprc_entropy",
+        "error_rate",
+    ]
     rows = [[name, *(fmt(s.get(k)) for k in keys)] for name, s in report["scans"].items()]
     rows.append(["all", *(fmt(report["overall"].get(k)) for k in keys)])
     head = [
         "scan",
         "oAcc",
+        "oAcc (no Void)",
         "mAcc",
         "mAcc (no Void)",
         "mIoU",
         "mIoU (no Void)",
         "AUPRC MI",
         "AUPRC entropy",
+        "error rate (AUPRC by chance)",
     ]
     iou = report["overall"]["iou"]
     classes = markdown_table(

@@ -81,7 +81,7 @@ class SimulateParams(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    strategies: list[str] = Field(default_factory=lambda: ["uncertainty", "random", "entropy"])
+    strategies: list[str] = Field(default_factory=lambda: list(STRATEGIES))
     rounds: int = Field(default=3, ge=1)
     budget: int = Field(default=4000, ge=1, description="pixels per round, whole pool")
     seed_pixels: int = Field(default=400, ge=1, description="seed pixels per pool scan")
@@ -180,7 +180,18 @@ def _training_set(
 def _point(
     round_: int, pool: Sequence[PoolScan], corrected: int, scores: dict[str, Any], train_s: float
 ) -> dict[str, Any]:
-    keys = ("miou_no_void", "miou", "oacc", "macc", "auprc_mi", "mean_mi")
+    keys = (
+        "miou_no_void",
+        "miou",
+        "oacc",
+        "oacc_no_void",
+        "macc",
+        "auprc_mi",
+        "auprc_entropy",
+        "error_rate",
+        "ece",
+        "mean_mi",
+    )
     return {
         "round": round_,
         "pixels": sum(p.labelled_pixels for p in pool),
@@ -334,7 +345,15 @@ def _strategy_job(
     srng = np.random.default_rng([params.seed, STRATEGIES.index(strategy)])
     for r in range(1, params.rounds + 1):
         stats, _ = predict_all(ensemble, pool_samples, device=device)
-        picks = select_pixels(strategy, pool, stats, params.budget, params=params.oracle, rng=srng)
+        picks = select_pixels(
+            strategy,
+            pool,
+            stats,
+            params.budget,
+            params=params.oracle,
+            rng=srng,
+            cubes=[s.cube for s in pool_samples],
+        )
         done = [
             annotate(p, m, st.pseudo_label) for p, m, st in zip(pool, picks, stats, strict=True)
         ]
@@ -371,10 +390,13 @@ _EFFICIENCY_KEYS = (
     "miou_no_void",
     "miou",
     "oacc",
+    "oacc_no_void",
     "macc",
     "macc_no_void",
     "auprc_mi",
     "auprc_entropy",
+    "error_rate",
+    "ece",
     "mean_mi",
 )
 
@@ -496,10 +518,16 @@ def _run(
     target = params.target * float(reference["miou_no_void"] or 0.0)
     for result in strategies.values():
         result["pixels_to_target"] = pixels_to_reach(result["curve"], target)
+    counts = np.zeros(schema.num_classes, dtype=np.int64)
+    for t in test_samples:
+        if t.labels is not None:
+            known = ~t.void & (t.labels != UNLABELLED)
+            counts += np.bincount(t.labels[known], minlength=schema.num_classes)[: len(counts)]
     return {
         "params": params.model_dump(),
         "workers": workers,
         "classes": schema.names,
+        "class_share": (counts / max(int(counts.sum()), 1)).tolist(),
         "pool": [s.name for s in pool_samples],
         "test": [s.name for s in test_samples],
         "grid": list(pool_samples[0].shape),

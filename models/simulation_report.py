@@ -111,17 +111,20 @@ def efficiency_table(results: dict[str, Any]) -> str:
 
 
 def verdict(results: dict[str, Any]) -> str:
-    """One sentence: does uncertainty-guided correction beat random at equal pixels?"""
-    cmp = results["comparison"].get("uncertainty_vs_random")
-    if not cmp or cmp["mean_gain_equal_pixels"] is None:
-        return "Uncertainty and random were not both run: no comparison."
-    gain = cmp["mean_gain_equal_pixels"]
-    word = "beats" if gain > 0 else "does not beat"
-    return (
-        f"Uncertainty-guided correction {word} random correction at equal pixels in this run: "
-        f"mean mIoU difference {gain:+.4f} over {cmp['rounds']} rounds, better in "
-        f"{cmp['rounds_better']} of {cmp['rounds']}."
-    )
+    """One sentence per strategy: does it beat random correction at equal pixels (one seed)?"""
+    lines = []
+    for name in results["strategies"]:
+        cmp = results["comparison"].get(f"{name}_vs_random")
+        if not cmp or cmp["mean_gain_equal_pixels"] is None:
+            continue
+        gain = cmp["mean_gain_equal_pixels"]
+        word = "beats" if gain > 0 else "does not beat"
+        lines.append(
+            f"`{name}` {word} random correction at equal pixels in this run: mean mIoU "
+            f"difference {gain:+.4f} over {cmp['rounds']} rounds, better in "
+            f"{cmp['rounds_better']} of {cmp['rounds']} (one seed: run `--seeds` for the spread)."
+        )
+    return " ".join(lines) or "Random and another strategy were not both run: no comparison."
 
 
 def write_outputs(results: dict[str, Any], out: Path) -> dict[str, Path]:

@@ -111,6 +111,15 @@ def iou(cm: np.ndarray) -> np.ndarray:
     return _ratio(tp, cm.sum(axis=0) + cm.sum(axis=1) - tp)
 
 
+def oacc_no_void(cm: np.ndarray, void_class: int = 0) -> float:
+    """Overall accuracy over pixels whose target is not Void (Void is known from the density map
+    and would be scored correct for free); NaN when there are none."""
+    keep = np.ones(cm.shape[0], dtype=bool)
+    keep[void_class] = False
+    total = cm[keep].sum()
+    return float(np.trace(cm[np.ix_(keep, keep)]) / total) if total else math.nan
+
+
 def macc(cm: np.ndarray, *, include_void: bool = True, void_class: int = 0) -> float:
     """Mean per-class recall over classes present in the target (optionally without Void)."""
     return _nanmean(recall(cm)[_classes(cm, include_void, void_class)])
@@ -124,7 +133,8 @@ def miou(cm: np.ndarray, *, include_void: bool = True, void_class: int = 0) -> f
 def summary(cm: np.ndarray, *, void_class: int | None = 0) -> dict[str, object]:
     """JSON-ready dict of every confusion-matrix score; NaN becomes None.
 
-    void_class: the schema's Void id for ``miou_no_void`` / ``macc_no_void`` (None: no such keys).
+    void_class: the schema's Void id for ``miou_no_void`` / ``macc_no_void`` / ``oacc_no_void``
+    (None: no such keys).
     """
 
     def clean(values: np.ndarray) -> list[float | None]:
@@ -147,6 +157,7 @@ def summary(cm: np.ndarray, *, void_class: int | None = 0) -> dict[str, object]:
     if void_class is not None:
         out["macc_no_void"] = scalar(macc(cm, include_void=False, void_class=void_class))
         out["miou_no_void"] = scalar(miou(cm, include_void=False, void_class=void_class))
+        out["oacc_no_void"] = scalar(oacc_no_void(cm, void_class))
     return out
 
 

@@ -5,8 +5,11 @@ ground truth is known. Each round a strategy chooses up to ``budget`` pixels ove
 and the oracle copies the ground truth onto exactly those pixels (a perfect annotator correcting
 the regions put in front of them). Strategies:
 
-- ``uncertainty``: the review queue (``spherelabel.review``) on the ensemble's mutual information,
-  ranked across scans, best region first;
+- ``queue``: what a project's review queue shows by default (``spherelabel.selection``):
+  superpixel regions of the feature cube ranked by uncertainty, diversity and class balance,
+  with per-scan and per-class quotas;
+- ``uncertainty``: thresholded regions (``spherelabel.review``) of the ensemble's mutual
+  information, ranked across scans, best region first;
 - ``entropy``: the same regions cut from the predictive (total) entropy instead;
 - ``random``: square blocks at uniformly random annotatable pixels, their areas drawn from the
   sizes of the mutual-information review regions of the same predictions (so random regions are
@@ -31,10 +34,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .review import ReviewParams, ReviewRegion, rank_across, review_regions
 from .scan import UNLABELLED
+from .selection import SelectionParams, pick_masks, scan_candidates
 from .uncertainty import EnsembleStats
 
-Strategy = Literal["uncertainty", "entropy", "random"]
-STRATEGIES: tuple[str, ...] = ("uncertainty", "entropy", "random")
+Strategy = Literal["queue", "uncertainty", "entropy", "random"]
+STRATEGIES: tuple[str, ...] = ("queue", "uncertainty", "entropy", "random")
 
 
 class OracleParams(BaseModel):
@@ -43,6 +47,7 @@ class OracleParams(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     review: ReviewParams = ReviewParams(min_area=8)
+    selection: SelectionParams = SelectionParams()
     max_widen: int = Field(default=3, ge=0, description="times top_fraction may double")
     block_side: int = Field(default=8, ge=1, description="random block side without region sizes")
     max_tries: int = Field(default=2000, ge=1, description="random blocks tried per round")
@@ -111,12 +116,22 @@ def select(
     *,
     params: OracleParams | None = None,
     rng: np.random.Generator,
+    cubes: Sequence[np.ndarray] | None = None,
 ) -> list[np.ndarray]:
     """One (H, W) bool pick per pool scan: annotatable pixels only, ``budget`` pixels at most in
-    total. ``stats`` are the ensemble's current outputs on the pool scans, in the same order."""
+    total. ``stats`` are the ensemble's current outputs on the pool scans, in the same order;
+    ``cubes`` their (C, H, W) feature channels (``queue`` cuts its superpixels from them)."""
     params = params or OracleParams()
     if len(stats) != len(pool):
         raise ValueError(f"{len(stats)} predictions for {len(pool)} pool scans")
+    if strategy == "queue":
+        if cubes is None or len(cubes) != len(pool):
+            raise ValueError("strategy 'queue' needs the feature cube of every pool scan")
+        cands = [
+            scan_candidates(st, cube, free=p.annotatable(), params=params.selection, scan=p.name)
+            for p, st, cube in zip(pool, stats, cubes, strict=True)
+        ]
+        return pick_masks(cands, budget, params=params.selection)
     if strategy == "uncertainty":
         return _region_picks([s.mutual_info for s in stats], pool, stats, budget, params)
     if strategy == "entropy":

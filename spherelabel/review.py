@@ -344,3 +344,41 @@ def rank_across(
     merged = [replace(r, scan=name) for name, regions in items_by_scan.items() for r in regions]
     merged.sort(key=lambda r: (-r.score, str(r.scan), r.rank))
     return merged if limit is None else merged[:limit]
+
+
+def region_from_mask(
+    full: np.ndarray,
+    *,
+    uncertainty: np.ndarray,
+    pseudo_label: np.ndarray,
+    confidence: np.ndarray,
+    score: float,
+    scan: str | None = None,
+    rank: int = -1,
+) -> ReviewRegion:
+    """A ``ReviewRegion`` of the (H, W) bool ``full`` mask (not empty), its box wrapping the seam
+    when that is tighter; ``uncertainty`` (H, W) float fills ``mean_mi``/``max_mi``."""
+    h, w = full.shape
+    rows = np.flatnonzero(full.any(axis=1))
+    col_start, col_stop = _column_span(full.any(axis=0))
+    span = (col_start + np.arange((col_stop - col_start) % w or w)) % w
+    r0, r1 = int(rows[0]), int(rows[-1]) + 1
+    classes = np.bincount(pseudo_label[full], minlength=1)
+    a = int(full.sum())
+    return ReviewRegion(
+        scan=scan,
+        rank=rank,
+        score=float(score),
+        area=a,
+        mean_mi=float(uncertainty[full].mean()),
+        max_mi=float(uncertainty[full].max()),
+        majority_class=int(classes.argmax()),
+        majority_fraction=float(classes.max() / a),
+        mean_confidence=float(confidence[full].mean()),
+        row_start=r0,
+        row_stop=r1,
+        col_start=col_start,
+        col_stop=col_stop,
+        grid_width=w,
+        mask=full[r0:r1][:, span],
+    )

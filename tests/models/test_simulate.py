@@ -64,7 +64,7 @@ def test_outputs_exist_and_are_plausible(run: tuple[Path, dict]) -> None:
     for png in ("simulate.png", "data_efficiency.png"):
         with Image.open(out / png) as img:
             img.verify()
-    assert set(res["strategies"]) == {"uncertainty", "random", "entropy"}
+    assert set(res["strategies"]) == {"queue", "uncertainty", "random", "entropy"}
     table = (out / "simulate.md").read_text()
     assert "pixels to 95 % of full mIoU" in table and "full labels (reference)" in table
     assert "random correction at equal pixels" in table

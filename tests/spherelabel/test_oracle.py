@@ -53,13 +53,26 @@ def pool() -> tuple[list[PoolScan], list[EnsembleStats]]:
 PARAMS = OracleParams(review=ReviewParams(min_area=8, top_fraction=0.05))
 
 
+def _cubes(scans: list[PoolScan]) -> list[np.ndarray]:
+    """A one-channel feature cube per scan: its ground truth (superpixels follow the classes)."""
+    return [s.truth[None].astype(np.float32) for s in scans]
+
+
 @pytest.mark.parametrize("strategy", STRATEGIES)
 @pytest.mark.parametrize("budget", [37, 300, 100_000])
 def test_picks_stay_within_budget_on_annotatable_pixels(
     pool: tuple[list[PoolScan], list[EnsembleStats]], strategy: str, budget: int
 ) -> None:
     scans, stats = pool
-    picks = select(strategy, scans, stats, budget, params=PARAMS, rng=np.random.default_rng(0))
+    picks = select(
+        strategy,
+        scans,
+        stats,
+        budget,
+        params=PARAMS,
+        cubes=_cubes(scans),
+        rng=np.random.default_rng(0),
+    )
     total = sum(int(p.sum()) for p in picks)
     assert 0 < total <= budget
     for scan, pick in zip(scans, picks, strict=True):
@@ -76,7 +89,7 @@ def test_oracle_only_writes_ground_truth(
     rng = np.random.default_rng(1)
     for _ in range(3):
         before = [s.labels.copy() for s in scans]
-        picks = select(strategy, scans, stats, 250, params=PARAMS, rng=rng)
+        picks = select(strategy, scans, stats, 250, params=PARAMS, cubes=_cubes(scans), rng=rng)
         done = [
             annotate(s, p, st.pseudo_label) for s, p, st in zip(scans, picks, stats, strict=True)
         ]
@@ -88,7 +101,7 @@ def test_oracle_only_writes_ground_truth(
             assert not (changed & s.void).any()
             assert int(changed.sum()) == d.annotated and 0 <= d.corrected <= d.annotated
     # annotated pixels are never picked again
-    picks = select(strategy, scans, stats, 250, params=PARAMS, rng=rng)
+    picks = select(strategy, scans, stats, 250, params=PARAMS, cubes=_cubes(scans), rng=rng)
     for s, p in zip(scans, picks, strict=True):
         assert not (p & (s.labels != UNLABELLED)).any()
 
@@ -98,7 +111,9 @@ def test_strategies_pick_different_regions(
 ) -> None:
     scans, stats = pool
     picks = {
-        s: select(s, scans, stats, 200, params=PARAMS, rng=np.random.default_rng(2))
+        s: select(
+            s, scans, stats, 200, params=PARAMS, cubes=_cubes(scans), rng=np.random.default_rng(2)
+        )
         for s in STRATEGIES
     }
     block_a = np.zeros((H, W), bool)
