@@ -107,6 +107,13 @@ def _register_predict(subparsers: Any) -> None:
     p.add_argument("--device", default="auto")
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--no-previews", action="store_true")
+    p.add_argument(
+        "--tta-views",
+        type=int,
+        default=1,
+        metavar="N",
+        help="test-time views per member (the scan, its mirror, both rolled in azimuth)",
+    )
     p.set_defaults(func=run_predict)
 
 
@@ -256,7 +263,12 @@ def run_predict(args: argparse.Namespace) -> int:
         sample = load_sample(folder)
         try:
             stats = predict_sample(
-                members, sample, device=device, combine=args.combine, batch_size=args.batch_size
+                members,
+                sample,
+                device=device,
+                combine=args.combine,
+                batch_size=args.batch_size,
+                views=args.tta_views,
             )
         except SphereLabelError as exc:
             raise type(exc)(exc.problem, path=folder, hint=exc.hint) from exc

@@ -139,13 +139,14 @@ def train_ensemble(
 
 
 def predict_all(
-    ensemble: Ensemble, samples: Sequence[ScanSample], *, device: torch.device
+    ensemble: Ensemble, samples: Sequence[ScanSample], *, device: torch.device, views: int = 1
 ) -> tuple[list[EnsembleStats], float]:
-    """The ensemble's outputs on each sample and the median seconds per scan."""
+    """The ensemble's outputs on each sample (``views`` test-time views per member) and the
+    median seconds per scan."""
     stats, times = [], []
     for s in samples:
         t0 = time.perf_counter()
-        stats.append(predict_sample(ensemble.members, s, device=device))
+        stats.append(predict_sample(ensemble.members, s, device=device, views=views))
         times.append(time.perf_counter() - t0)
     return stats, float(np.median(times)) if times else 0.0
 

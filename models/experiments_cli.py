@@ -156,6 +156,26 @@ def register(subparsers: Any) -> None:
         help="also learn from confident pseudo-labels between corrections",
     )
     s.add_argument(
+        "--tta-views",
+        type=int,
+        default=1,
+        metavar="N",
+        help="test-time views per member: the scan, its mirror, then both rolled in azimuth",
+    )
+    s.add_argument(
+        "--class-weighting",
+        default="median_frequency",
+        choices=["none", "median_frequency", "effective_number"],
+        help="loss weight per class from the training labels",
+    )
+    s.add_argument(
+        "--rare-repeat",
+        type=int,
+        default=2,
+        metavar="N",
+        help="times per epoch a tile holding a rare class is seen (1: off)",
+    )
+    s.add_argument(
         "--workers",
         type=int,
         metavar="N",
@@ -270,6 +290,9 @@ def run_simulate(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         tiles=_validated(TileParams, n_tiles=args.tiles, buffer=args.buffer),
         self_train=args.self_train,
+        tta_views=args.tta_views,
+        class_weighting=args.class_weighting,
+        rare_repeat=args.rare_repeat,
         efficiency_sizes=args.efficiency_sizes,
         target=args.target,
         oracle=OracleParams(review=review),

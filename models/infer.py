@@ -9,8 +9,10 @@ probabilities by default (mutual information >= 0), mean of logits as in the pap
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from contextlib import nullcontext
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -104,6 +106,28 @@ def check_members(members: Sequence[LoadedMember]) -> None:
             )
 
 
+def tta_views(n: int, width: int) -> list[tuple[int, bool]]:
+    """``n`` test-time views of a (…, W) spherical image as (azimuth roll, mirror) pairs: the
+    image itself, its mirror, then the same two rolled by ``width / ceil(n / 2)`` columns per
+    step. Both map the sphere onto itself (the azimuth seam has no meaning), so a network that
+    learnt the scene, not the seam, answers the same; where views disagree it is unsure."""
+    if n < 1:
+        raise ConfigError(f"test-time views must be >= 1, got {n}")
+    steps = math.ceil(n / 2)
+    return [((i // 2) * width // steps, i % 2 == 1) for i in range(n)]
+
+
+def _view(image: np.ndarray, roll: int, flip: bool) -> np.ndarray:
+    out = np.roll(image, roll, axis=-1) if roll else image
+    return np.ascontiguousarray(out[..., ::-1]) if flip else np.ascontiguousarray(out)
+
+
+def _unview(z: torch.Tensor, roll: int, flip: bool) -> torch.Tensor:
+    if flip:
+        z = z.flip(-1)
+    return z.roll(-roll, dims=-1) if roll else z
+
+
 def predict_sample(
     members: Sequence[LoadedMember],
     sample: ScanSample,
@@ -111,26 +135,47 @@ def predict_sample(
     device: torch.device,
     combine: Combine = "mean_prob",
     batch_size: int | None = None,
+    views: int = 1,
     progress: ProgressFn = no_progress,
 ) -> EnsembleStats:
-    """The ensemble's outputs for one scan (pseudo-label, confidence, entropies, MI, members)."""
+    """The ensemble's outputs for one scan (pseudo-label, confidence, entropies, MI, members).
+
+    views: test-time views per member (``tta_views``); every (member, view) pair counts as one
+    member of the ensemble, so the mutual information also measures disagreement across views;
+    ``member_labels`` stays one map per member (the argmax of its mean over views).
+    """
     check_members(members)
     void_id = _void_id(members[0])
     probs, logits = [], []
+    plan = tta_views(views, sample.shape[1])
     for i, m in enumerate(members):
         image = m.meta.inputs.normalise(sample.select(m.meta.inputs.channels), sample.void)
-        z = member_logits(m.model, image, m.meta.tiles, device=device, batch_size=batch_size)
-        probs.append(member_probs(z, void_id).numpy())
-        if combine == "mean_logit":
-            logits.append(void_logits(z[None], void_id)[0].numpy())
+        for roll, flip in plan:
+            z = member_logits(
+                m.model,
+                _view(image, roll, flip),
+                m.meta.tiles,
+                device=device,
+                batch_size=batch_size,
+            )
+            z = _unview(z, roll, flip)
+            probs.append(member_probs(z, void_id).numpy())
+            if combine == "mean_logit":
+                logits.append(void_logits(z[None], void_id)[0].numpy())
         progress((i + 1) / len(members), f"member {m.name}")
-    return ensemble_stats(
+    stats = ensemble_stats(
         np.stack(probs),
         sample.void,
         combine=combine,
         member_logits=np.stack(logits) if logits else None,
         void_class=void_id,
     )
+    if len(plan) == 1:
+        return stats
+    per_member = np.stack(probs).reshape(len(members), len(plan), *probs[0].shape).mean(axis=1)
+    labels = per_member.argmax(axis=1).astype(np.uint8)
+    labels[:, sample.void] = void_id
+    return replace(stats, member_labels=labels)
 
 
 def _void_id(member: LoadedMember) -> int:

@@ -96,3 +96,40 @@ def dice_ce_loss(
         return (1.0 - dice_share) * ce + 0.0 * logits.sum()
     dice = 1.0 - 2.0 * inter[present] / denom[present].clamp_min(eps)
     return dice_share * dice.mean() + (1.0 - dice_share) * ce
+
+
+def class_weights(
+    counts: torch.Tensor,
+    *,
+    kind: str,
+    beta: float = 0.9999,
+    max_weight: float = 10.0,
+) -> torch.Tensor:
+    """(K,) float32 loss weight per class from (K,) labelled-pixel counts, so rare and thin classes
+    are not drowned by ground and canopy.
+
+    kind: ``"none"`` (all 1), ``"median_frequency"`` (median share / share, Eigen & Fergus) or
+    ``"effective_number"`` ((1 - beta) / (1 - beta**n), Cui et al. 2019). Classes without pixels
+    get 1 (they carry no loss). Weights are scaled so that the mean weight per labelled pixel is 1
+    (the loss keeps its scale), clipped to ``[1 / max_weight, max_weight]`` and scaled again.
+    """
+    counts = counts.double()
+    weight = torch.ones_like(counts)
+    present = counts > 0
+    if kind == "none" or not bool(present.any()):
+        return weight.float()
+    if kind == "median_frequency":
+        share = counts[present] / counts.sum()
+        weight[present] = share.median() / share
+    elif kind == "effective_number":
+        weight[present] = (1.0 - beta) / (1.0 - beta ** counts[present])
+    else:
+        raise ValueError(f"unknown class weighting {kind!r}")
+
+    def normalise(w: torch.Tensor) -> None:
+        w[present] /= (w[present] * counts[present]).sum() / counts[present].sum()
+
+    normalise(weight)
+    weight[present] = weight[present].clamp(1.0 / max_weight, max_weight)
+    normalise(weight)
+    return weight.float()

@@ -66,7 +66,7 @@ from .experiment import (
 )
 from .infer import resolve_device
 from .tiling import TileParams
-from .train import TrainParams, train_member
+from .train import ClassWeighting, TrainParams, train_member
 
 CPU_MEMBERS: tuple[str, ...] = ("unet_tiny", "segformer_mitb0", "deeplabv3p_mnv2")
 
@@ -100,6 +100,9 @@ class SimulateParams(BaseModel):
     batch_size: int = Field(default=4, ge=2)
     tiles: TileParams = TileParams(n_tiles=4, buffer=16)
     self_train: bool = Field(default=False, description="also learn from confident pseudo-labels")
+    tta_views: int = Field(default=1, ge=1, description="test-time views per member (inference)")
+    class_weighting: ClassWeighting = "median_frequency"
+    rare_repeat: int = Field(default=2, ge=1, description="epoch repeats of rare-class tiles")
     efficiency_sizes: list[int] = Field(default_factory=lambda: [1, 2])
     target: float = Field(default=0.95, gt=0, le=1)
     oracle: OracleParams = OracleParams()
@@ -130,6 +133,8 @@ class SimulateParams(BaseModel):
             tiles=self.tiles,
             seed=self.seed,
             device=self.device,
+            class_weighting=self.class_weighting,
+            rare_repeat=self.rare_repeat,
         )
 
 
@@ -344,7 +349,7 @@ def _strategy_job(
     curve = [start]
     srng = np.random.default_rng([params.seed, STRATEGIES.index(strategy)])
     for r in range(1, params.rounds + 1):
-        stats, _ = predict_all(ensemble, pool_samples, device=device)
+        stats, _ = predict_all(ensemble, pool_samples, device=device, views=params.tta_views)
         picks = select_pixels(
             strategy,
             pool,
@@ -372,7 +377,7 @@ def _strategy_job(
         if prev_dir != root / "round0":
             shutil.rmtree(prev_dir, ignore_errors=True)
         prev_dir = out_dir
-        test_stats, _ = predict_all(ensemble, test_samples, device=device)
+        test_stats, _ = predict_all(ensemble, test_samples, device=device, views=params.tta_views)
         scores = score_predictions(test_stats, test_samples, schema)
         point = _point(r, pool, sum(d.corrected for d in done), scores, ensemble.train_s)
         point["round_pixels"] = sum(d.annotated for d in done)
@@ -423,7 +428,7 @@ def _efficiency_job(
         params=params.train_params(epochs=params.reference_epochs),
         out_dir=root / f"full{n}",
     )
-    full_stats, infer_s = predict_all(full, test_samples, device=device)
+    full_stats, infer_s = predict_all(full, test_samples, device=device, views=params.tta_views)
     scores = score_predictions(full_stats, test_samples, schema)
     pixels = sum(
         np.count_nonzero(~s.void & (s.labels != UNLABELLED))
@@ -476,7 +481,7 @@ def _run(
             ]
         )
         base = _load(root / "round0", names, device, time.perf_counter() - t0)
-        base_stats, _ = predict_all(base, test_samples, device=device)
+        base_stats, _ = predict_all(base, test_samples, device=device, views=params.tta_views)
         scores0 = score_predictions(base_stats, test_samples, schema)
         start = _point(0, seeded, 0, scores0, base.train_s)
         _stamp(

@@ -3,7 +3,9 @@
 Per epoch every training scan is augmented as a sphere allows (a random circular azimuth shift,
 a horizontal flip, optionally a shuffle of the channels within each 3-channel group), cut into
 tiles with wrapping buffers, and the tiles of all scans are shuffled into batches. The loss is
-0.5 Dice + 0.5 CE on tile cores with per-pixel weights (``losses``). Adam; after each epoch the
+0.5 Dice + 0.5 CE on tile cores with per-pixel weights (``losses``), times a weight per class from
+the training labels (median frequency by default: rare and thin classes count more), and tiles
+holding a rare class are seen ``rare_repeat`` times per epoch. Adam; after each epoch the
 member is scored on the validation scans and the best epoch (validation mIoU without Void) is kept;
 training stops after ``patience`` epochs without improvement, after ``epochs``, or once
 ``time_budget_s`` has passed. Without validation scans the training loss decides instead. Tiles
@@ -20,7 +22,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -41,9 +43,11 @@ from .checkpoint import (
 from .dataset import ScanSample
 from .infer import autocast, evaluate, resolve_device
 from .inputs import InputSpec, fit_input_spec, stack_channels
-from .losses import dice_ce_loss, pixel_weights
+from .losses import class_weights, dice_ce_loss, pixel_weights
 from .members import EncoderWeights, Fusion, MemberConfig, build_member
 from .tiling import TileParams, core_mask, cut_tiles, plan_tiles
+
+ClassWeighting = Literal["none", "median_frequency", "effective_number"]
 
 
 class TrainParams(BaseModel):
@@ -71,6 +75,17 @@ class TrainParams(BaseModel):
         default=0.9, ge=0, le=1, description="min confidence of a pseudo-label"
     )
     dice_share: float = Field(default=0.5, ge=0, le=1)
+    class_weighting: ClassWeighting = Field(
+        default="median_frequency",
+        description="loss weight per class from the training labels (rare classes count more)",
+    )
+    max_class_weight: float = Field(default=10.0, ge=1)
+    rare_share: float = Field(
+        default=0.05, ge=0, le=1, description="a class under this share of labels is rare"
+    )
+    rare_repeat: int = Field(
+        default=2, ge=1, description="times a tile holding a rare class is seen per epoch"
+    )
     precise_bn: bool = Field(
         default=True, description="recompute batch-norm statistics after each epoch"
     )
@@ -176,6 +191,11 @@ def train_member(
     opt = torch.optim.Adam(model.parameters(), lr=params.lr, weight_decay=params.weight_decay)
     scaler = torch.amp.GradScaler("cuda", enabled=params.amp and device.type == "cuda")
     data = [_prepare(s, inputs, schema.void, params) for s in labelled]
+    counts = _class_counts(data, schema.num_classes)
+    weights = class_weights(counts, kind=params.class_weighting, max_weight=params.max_class_weight)
+    for d in data:
+        d.weight = d.weight * weights[d.labels.clamp(0, schema.num_classes - 1)]
+    rare = (counts > 0) & (counts < params.rare_share * counts.sum())
     groups = [list(range(3 * g, 3 * g + 3)) for g in range(inputs.in_channels // 3)]
 
     meta = CheckpointMeta(
@@ -197,7 +217,9 @@ def train_member(
         t0 = time.perf_counter()
         model.train()
         step = scaled(progress, (epoch - 1) / params.epochs, epoch / params.epochs)
-        loss = _epoch(model, opt, scaler, data, groups, params, schema.void, device, rng, step)
+        loss = _epoch(
+            model, opt, scaler, data, groups, params, schema.void, device, rng, rare, step
+        )
         scores = None
         probs: list[np.ndarray] = []
         if val:
@@ -280,6 +302,15 @@ def _warm_start(
     model.load_state_dict(state)
 
 
+def _class_counts(data: Sequence[_Prepared], k: int) -> torch.Tensor:
+    """(K,) float64 loss weight per class summed over the training pixels (before class weights)."""
+    counts = torch.zeros(k, dtype=torch.float64)
+    for d in data:
+        on = d.weight > 0
+        counts += torch.bincount(d.labels[on], weights=d.weight[on].double(), minlength=k)[:k]
+    return counts
+
+
 def _prepare(sample: ScanSample, inputs: InputSpec, void_id: int, p: TrainParams) -> _Prepared:
     image = torch.from_numpy(inputs.normalise(sample.select(inputs.channels), sample.void))
     assert sample.labels is not None
@@ -333,11 +364,13 @@ def _epoch(
     void_id: int,
     device: torch.device,
     rng: np.random.Generator,
+    rare: torch.Tensor,
     progress: ProgressFn = no_progress,
 ) -> float:
     """One pass over every tile of every (augmented) scan; the mean loss per step.
 
-    ``progress`` gets the fraction of the epoch's batches done after each batch.
+    rare: (K,) bool, the rare classes: a tile whose core holds one is seen ``p.rare_repeat``
+    times. ``progress`` gets the fraction of the epoch's batches done after each batch.
     """
     xs, ys, ws = [], [], []
     for d in data:
@@ -359,7 +392,11 @@ def _epoch(
     x, y, w = torch.cat(xs), torch.cat(ys), torch.cat(ws)
     keep = w.flatten(1).sum(1) > 0  # tiles with nothing to learn cost a forward pass for nothing
     x, y, w = x[keep], y[keep], w[keep]
-    order = torch.from_numpy(rng.permutation(len(x)))
+    items = torch.arange(len(x))
+    if p.rare_repeat > 1 and bool(rare.any()):
+        has_rare = (rare[y.clamp(0, len(rare) - 1)] & (w > 0)).flatten(1).any(1)
+        items = torch.cat([items, *[items[has_rare]] * (p.rare_repeat - 1)])
+    order = items[torch.from_numpy(rng.permutation(len(items)))]
     batches = _batches(order, p.batch_size)
     total = 0.0
     for i, idx in enumerate(batches):

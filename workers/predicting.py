@@ -2,9 +2,11 @@
 
 predict: for every chosen scan (default every ready scan) the model version's pseudo-label,
 confidence, entropies and mutual information are stored as a prediction (replacing that version's
-earlier one), and the scan's review queue is rebuilt from the mutual-information regions
-(``workers.review_queue``); pixels people labelled are never proposed. Scans deleted meanwhile are
-skipped and listed; a job whose scans are all gone fails.
+earlier one); then the review queues of all the job's scans are rebuilt (``workers.review_queue``)
+from one ranking over them (``spherelabel.selection``: superpixel regions scored on the project's
+review map, with class boost, diversity and per-scan/per-class quotas); pixels people labelled are
+never proposed. Scans deleted meanwhile are skipped and listed; a job whose scans are all gone
+fails.
 
 evaluate: the ensemble's scores against each scan's newest human labels (``ensemble.score``),
 stored in the job result and in the version's ``metrics["evaluation"]``.
@@ -25,8 +27,9 @@ from server.schemas.jobs import EvaluatePayload, PredictPayload
 from server.services import labels as labels_service
 from server.services import predictions as predictions_service
 from spherelabel.progress import scaled
-from spherelabel.review import ReviewParams, review_stats
+from spherelabel.review import ReviewParams
 from spherelabel.scan import UNLABELLED
+from spherelabel.selection import SelectionParams, queue_regions, scan_candidates
 
 from .context import WorkerContext
 from .ensemble import active_version, load_members, predict, score
@@ -88,6 +91,9 @@ def predict_body(run: JobRun, job: Job) -> Outcome:
     )
     summary: dict[str, Any] = {}
     items = 0
+    selection = SelectionParams(map=review.map)
+    predicted: list[tuple[Scan, tuple[int, int]]] = []
+    cands = []
     for i, scan in enumerate(scans):
         part = scaled(run.progress, i / len(scans), (i + 1) / len(scans))
         with ctx.db.session_factory() as session:
@@ -110,7 +116,10 @@ def predict_body(run: JobRun, job: Job) -> Outcome:
             "expected_entropy": stats.expected_entropy,
             "mutual_info": stats.mutual_info,
         }
-        regions = review_stats(stats, verified=labelled, params=review, scan=scan.name)
+        free = None if labelled is None else ~labelled
+        cands.append(
+            scan_candidates(stats, sample.cube, free=free, params=selection, scan=str(scan.id))
+        )
         with ctx.db.session_factory() as session:
             try:
                 pred = predictions_service.record_prediction(
@@ -123,24 +132,25 @@ def predict_body(run: JobRun, job: Job) -> Outcome:
                 )
             except NotFound:  # deleted while we predicted
                 missing.append(scan.id)
+                cands.pop()
                 continue
+        predicted.append((scan, sample.shape))
+        summary[str(scan.id)] = {"prediction_id": pred.id, "mean_mi": pred.mean_uncertainty}
+        part(1.0, f"scan {scan.name} predicted")
+    queue = queue_regions(cands, params=selection)
+    for scan, shape in predicted:
+        with ctx.db.session_factory() as session:
             update = rebuild_scan_queue(
                 session,
                 project_id=payload.project_id,
                 scan_id=scan.id,
                 model_version_id=version.id,
-                regions=regions,
-                shape=sample.shape,
+                regions=queue[str(scan.id)],
+                shape=shape,
                 max_overlap=ctx.config.review_overlap,
             )
         items += update.added
-        summary[str(scan.id)] = {
-            "prediction_id": pred.id,
-            "mean_mi": pred.mean_uncertainty,
-            "review_items": update.added,
-            "suppressed": update.suppressed,
-        }
-        part(1.0, f"scan {scan.name}: {update.added} review item(s)")
+        summary[str(scan.id)].update(review_items=update.added, suppressed=update.suppressed)
     if not summary:
         raise JobFailed(f"every scan of the job was deleted: {missing[:20]}")
     return Outcome(

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from models.checkpoint import LoadedMember
-from models.infer import predict_sample
+from models.infer import predict_sample, tta_views
 from models.tiling import TileParams
 from models.train import TrainParams, train_member
 from spherelabel.schemas import ClassSchema
@@ -67,3 +67,31 @@ def test_paper_mean_logit_combination(members: list[LoadedMember]) -> None:
     assert stats.combine == "mean_logit"
     np.testing.assert_allclose(stats.probs.sum(axis=0), 1.0, atol=1e-5)
     assert np.array_equal(stats.pseudo_label == 0, sample.void)
+
+
+def test_tta_views_are_identity_mirror_then_rolls() -> None:
+    assert tta_views(1, 360) == [(0, False)]
+    assert tta_views(4, 360) == [(0, False), (0, True), (180, False), (180, True)]
+    assert tta_views(3, 90) == [(0, False), (0, True), (45, False)]
+
+
+def test_test_time_views_of_a_per_pixel_model_agree(
+    members: list[LoadedMember], schema: ClassSchema
+) -> None:
+    """A 1 x 1 convolution commutes with azimuth rolls and mirrors: its views are identical, so
+    TTA adds no uncertainty and changes no label; a real member's views do disagree."""
+    torch.manual_seed(0)
+    meta = members[0].meta
+    conv = torch.nn.Conv2d(meta.inputs.in_channels, schema.num_classes, 1).eval()
+    pixel = LoadedMember(conv, meta)
+    sample = toy_scan("x", 5)
+    one = predict_sample([pixel, members[0]], sample, device=CPU)
+    four = predict_sample([pixel], sample, device=CPU, views=4)
+    alone = predict_sample([pixel], sample, device=CPU)
+    np.testing.assert_allclose(four.mutual_info, 0.0, atol=1e-5)
+    np.testing.assert_allclose(four.probs, alone.probs, atol=1e-5)
+    assert four.member_labels.shape == alone.member_labels.shape
+    assert np.array_equal(four.member_labels, alone.member_labels)
+    real = predict_sample(members, sample, device=CPU, views=4)
+    assert real.member_labels.shape[0] == 2
+    assert real.mutual_info.max() > 0 and one.pseudo_label.shape == real.pseudo_label.shape

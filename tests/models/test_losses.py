@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 
-from models.losses import dice_ce_loss, pixel_weights
+from models.losses import class_weights, dice_ce_loss, pixel_weights
 
 VOID = 0
 
@@ -68,3 +69,18 @@ def test_loss_without_any_weighted_pixel_is_zero_and_finite() -> None:
     )
     loss.backward()
     assert float(loss.detach()) == 0.0 and torch.all(logits.grad == 0)
+
+
+def test_class_weights_favour_rare_classes_and_keep_the_loss_scale() -> None:
+    counts = torch.tensor([0.0, 9000.0, 900.0, 90.0])
+    for kind in ("median_frequency", "effective_number"):
+        w = class_weights(counts, kind=kind, max_weight=50.0)
+        assert w[3] > w[2] > w[1]
+        assert w[0] == 1.0  # no pixels: no loss either way
+        mean = float((w[1:] * counts[1:]).sum() / counts[1:].sum())
+        assert mean == pytest.approx(1.0, rel=1e-5)
+    capped = class_weights(counts, kind="median_frequency", max_weight=2.0)
+    assert float(capped[3] / capped[1]) <= 4.0 + 1e-5  # at most 2 / (1/2)
+    assert torch.all(class_weights(counts, kind="none") == 1.0)
+    with pytest.raises(ValueError, match="unknown class weighting"):
+        class_weights(counts, kind="inverse")
