@@ -45,11 +45,19 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from spherelabel.errors import ConfigError
-from spherelabel.oracle import STRATEGIES, OracleParams, PoolScan, annotate, empty_labels
+from spherelabel.oracle import (
+    STRATEGIES,
+    OracleParams,
+    PoolScan,
+    annotate,
+    empty_labels,
+    queue_candidates,
+)
 from spherelabel.oracle import seed_labels as seed_scan
 from spherelabel.oracle import select as select_pixels
 from spherelabel.scan import UNLABELLED
 from spherelabel.schemas import ClassSchema, load_schema
+from spherelabel.selection import top_classes
 
 from .checkpoint import load_checkpoint
 from .dataset import ScanSample
@@ -350,14 +358,12 @@ def _strategy_job(
     srng = np.random.default_rng([params.seed, STRATEGIES.index(strategy)])
     for r in range(1, params.rounds + 1):
         stats, _ = predict_all(ensemble, pool_samples, device=device, views=params.tta_views)
+        cands, top = None, []
+        if strategy == "queue":
+            cands = queue_candidates(pool, stats, [s.cube for s in pool_samples], params.oracle)
+            top = top_classes(cands, 20, params=params.oracle.selection)
         picks = select_pixels(
-            strategy,
-            pool,
-            stats,
-            params.budget,
-            params=params.oracle,
-            rng=srng,
-            cubes=[s.cube for s in pool_samples],
+            strategy, pool, stats, params.budget, params=params.oracle, rng=srng, candidates=cands
         )
         done = [
             annotate(p, m, st.pseudo_label) for p, m, st in zip(pool, picks, stats, strict=True)
@@ -381,6 +387,8 @@ def _strategy_job(
         scores = score_predictions(test_stats, test_samples, schema)
         point = _point(r, pool, sum(d.corrected for d in done), scores, ensemble.train_s)
         point["round_pixels"] = sum(d.annotated for d in done)
+        if cands is not None:
+            point["top20_classes"] = len(set(top))
         curve.append(point)
         _stamp(
             log,

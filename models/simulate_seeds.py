@@ -69,6 +69,7 @@ _ROUND_KEYS = (
     "auprc_entropy",
     "error_rate",
     "ece",
+    "top20_classes",
 )
 
 

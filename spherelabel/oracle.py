@@ -34,7 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .review import ReviewParams, ReviewRegion, rank_across, review_regions
 from .scan import UNLABELLED
-from .selection import SelectionParams, pick_masks, scan_candidates
+from .selection import Candidates, SelectionParams, pick_masks, scan_candidates
 from .uncertainty import EnsembleStats
 
 Strategy = Literal["queue", "uncertainty", "entropy", "random"]
@@ -117,21 +117,21 @@ def select(
     params: OracleParams | None = None,
     rng: np.random.Generator,
     cubes: Sequence[np.ndarray] | None = None,
+    candidates: Sequence[Candidates] | None = None,
 ) -> list[np.ndarray]:
     """One (H, W) bool pick per pool scan: annotatable pixels only, ``budget`` pixels at most in
     total. ``stats`` are the ensemble's current outputs on the pool scans, in the same order;
-    ``cubes`` their (C, H, W) feature channels (``queue`` cuts its superpixels from them)."""
+    ``cubes`` their (C, H, W) feature channels (``queue`` cuts its superpixels from them, unless
+    ``candidates`` from ``queue_candidates`` are given)."""
     params = params or OracleParams()
     if len(stats) != len(pool):
         raise ValueError(f"{len(stats)} predictions for {len(pool)} pool scans")
     if strategy == "queue":
-        if cubes is None or len(cubes) != len(pool):
-            raise ValueError("strategy 'queue' needs the feature cube of every pool scan")
-        cands = [
-            scan_candidates(st, cube, free=p.annotatable(), params=params.selection, scan=p.name)
-            for p, st, cube in zip(pool, stats, cubes, strict=True)
-        ]
-        return pick_masks(cands, budget, params=params.selection)
+        if candidates is None:
+            if cubes is None or len(cubes) != len(pool):
+                raise ValueError("strategy 'queue' needs the feature cube of every pool scan")
+            candidates = queue_candidates(pool, stats, cubes, params)
+        return pick_masks(candidates, budget, params=params.selection)
     if strategy == "uncertainty":
         return _region_picks([s.mutual_info for s in stats], pool, stats, budget, params)
     if strategy == "entropy":
@@ -150,6 +150,20 @@ def select(
             max_tries=params.max_tries,
         )
     raise ValueError(f"unknown strategy {strategy!r}; choose from {', '.join(STRATEGIES)}")
+
+
+def queue_candidates(
+    pool: Sequence[PoolScan],
+    stats: Sequence[EnsembleStats],
+    cubes: Sequence[np.ndarray],
+    params: OracleParams | None = None,
+) -> list[Candidates]:
+    """The review queue's candidate regions of every pool scan (its free pixels only)."""
+    params = params or OracleParams()
+    return [
+        scan_candidates(st, cube, free=p.annotatable(), params=params.selection, scan=p.name)
+        for p, st, cube in zip(pool, stats, cubes, strict=True)
+    ]
 
 
 def _regions(

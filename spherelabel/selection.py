@@ -267,3 +267,12 @@ def pick_masks(
         if remaining <= 0:
             break
     return picks
+
+
+def top_classes(
+    cands: Sequence[Candidates], n: int = 20, *, params: SelectionParams | None = None
+) -> list[int]:
+    """Majority predicted class of the first ``n`` queue items (how varied the queue opens)."""
+    return [
+        int(cands[ch.scan].majority[ch.index]) for ch in select(cands, max_items=n, params=params)
+    ]

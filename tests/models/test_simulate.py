@@ -127,3 +127,36 @@ def test_bad_settings_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert len(err) == 3 and all(e.startswith("spherelabel simulate: error:") for e in err)
     with pytest.raises(ValueError, match="strategies"):
         SimulateParams(strategies=["uncertainty", "uncertainty"])
+
+
+def test_verdict_is_a_tie_inside_the_spread() -> None:
+    from models.simulate_seeds import verdict_word
+
+    assert verdict_word(0.03, 0.04) == "tie"
+    assert verdict_word(-0.03, 0.04) == "tie"
+    assert verdict_word(0.05, 0.01) == "better"
+    assert verdict_word(-0.05, 0.01) == "worse"
+    assert verdict_word(0.05, None) == "one seed: no spread"
+
+
+@pytest.mark.slow
+def test_seeds_report_mean_spread_and_the_queue(tmp_path: Path) -> None:
+    base = [a for a in TINY]
+    base[base.index("--rounds") + 1] = "1"
+    base[base.index("--efficiency-sizes") + 1] = ""
+    args = ["simulate", *base, "--strategy", "queue,random", "--seeds", "0,1"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    agg = json.loads((tmp_path / "simulate_mangrove_seeds.json").read_text())
+    assert agg["seeds"] == [0, 1]
+    for seed in (0, 1):
+        assert (tmp_path / f"seed{seed}" / "simulate.json").is_file()
+    queue = agg["strategies"]["queue"]
+    assert queue["verdict"] in {"better", "worse", "tie"}
+    assert queue["gain_vs_random"]["n"] == 2 and queue["gain_vs_random"]["std"] is not None
+    last = queue["curve"][-1]
+    assert last["miou_no_void"]["n"] == 2 and last["top20_classes"]["mean"] >= 1
+    assert 0 < last["error_rate"]["mean"] < 1 and 0 <= last["oacc_no_void"]["mean"] <= 1
+    table = (tmp_path / "simulate_mangrove_seeds.md").read_text()
+    assert "mean ± sd" in table and "error rate (AUPRC by chance)" in table
+    with Image.open(tmp_path / "simulate_mangrove_seeds.png") as img:
+        img.verify()
