@@ -143,6 +143,8 @@ def predict_sample(
     views: test-time views per member (``tta_views``); every (member, view) pair counts as one
     member of the ensemble, so the mutual information also measures disagreement across views;
     ``member_labels`` stays one map per member (the argmax of its mean over views).
+    A member trained with validation scans divides its logits by the temperature fitted on them
+    (``metrics["temperature"]``, 1 otherwise): calibrated confidence, the same labels.
     """
     check_members(members)
     void_id = _void_id(members[0])
@@ -150,6 +152,7 @@ def predict_sample(
     plan = tta_views(views, sample.shape[1])
     for i, m in enumerate(members):
         image = m.meta.inputs.normalise(sample.select(m.meta.inputs.channels), sample.void)
+        temperature = float(m.meta.metrics.get("temperature", 1.0))
         for roll, flip in plan:
             z = member_logits(
                 m.model,
@@ -158,7 +161,7 @@ def predict_sample(
                 device=device,
                 batch_size=batch_size,
             )
-            z = _unview(z, roll, flip)
+            z = _unview(z, roll, flip) / temperature
             probs.append(member_probs(z, void_id).numpy())
             if combine == "mean_logit":
                 logits.append(void_logits(z[None], void_id)[0].numpy())

@@ -31,7 +31,9 @@ from torch import nn
 
 from spherelabel.errors import ConfigError
 from spherelabel.progress import ProgressFn, no_progress, scaled
+from spherelabel.scan import UNLABELLED
 from spherelabel.schemas import ClassSchema
+from spherelabel.temperature import ece_before_after, fit_temperature
 
 from .checkpoint import (
     CheckpointMeta,
@@ -41,9 +43,9 @@ from .checkpoint import (
     software_versions,
 )
 from .dataset import ScanSample
-from .infer import autocast, evaluate, resolve_device
+from .infer import autocast, evaluate, member_logits, resolve_device
 from .inputs import InputSpec, fit_input_spec, stack_channels
-from .losses import class_weights, dice_ce_loss, pixel_weights
+from .losses import class_weights, dice_ce_loss, pixel_weights, void_logits
 from .members import EncoderWeights, Fusion, MemberConfig, build_member
 from .tiling import TileParams, core_mask, cut_tiles, plan_tiles
 
@@ -261,6 +263,8 @@ def train_member(
         if budget is not None and time.perf_counter() - started >= budget:
             break
     model.load_state_dict(best_state)
+    if val:
+        meta.metrics.update(_temperature(model.eval(), inputs, params.tiles, val, schema, device))
     meta.metrics["epochs_run"] = len(history)
     meta.metrics["history"] = [
         {"epoch": h.epoch, "train_loss": h.train_loss, "score": h.score} for h in history
@@ -268,6 +272,33 @@ def train_member(
     if out is not None:
         save_checkpoint(out, model, meta)
     return TrainResult(model=model.eval(), meta=meta, history=history, val_probs=best_probs)
+
+
+def _temperature(
+    model: nn.Module,
+    inputs: InputSpec,
+    tiles: TileParams,
+    val: Sequence[ScanSample],
+    schema: ClassSchema,
+    device: torch.device,
+) -> dict[str, float]:
+    """The temperature that calibrates the member on the validation scans' labelled pixels with
+    a return, and the ECE before and after (``spherelabel.temperature``)."""
+    assert schema.void is not None
+    xs, ys = [], []
+    for s in val:
+        assert s.labels is not None
+        image = inputs.normalise(s.select(inputs.channels), s.void)
+        z = void_logits(member_logits(model, image, tiles, device=device)[None], schema.void)[0]
+        keep = ~s.void & (s.labels != UNLABELLED) & (s.labels != schema.void)
+        xs.append(z.numpy()[:, keep].T)
+        ys.append(s.labels[keep].astype(np.int64))
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    if not len(y):
+        return {}
+    t = fit_temperature(x, y)
+    before, after = ece_before_after(x, y, t)
+    return {"temperature": t, "val_ece": before, "val_ece_calibrated": after}
 
 
 def _score(scores: dict[str, Any] | None, loss: float) -> float:

@@ -360,7 +360,7 @@ def region_from_mask(
     when that is tighter; ``uncertainty`` (H, W) float fills ``mean_mi``/``max_mi``."""
     h, w = full.shape
     rows = np.flatnonzero(full.any(axis=1))
-    col_start, col_stop = _column_span(full.any(axis=0))
+    col_start, col_stop = _column_span(np.asarray(full.any(axis=0)))
     span = (col_start + np.arange((col_stop - col_start) % w or w)) % w
     r0, r1 = int(rows[0]), int(rows[-1]) + 1
     classes = np.bincount(pseudo_label[full], minlength=1)

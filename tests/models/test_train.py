@@ -48,6 +48,10 @@ def test_tiny_member_learns_better_than_a_constant_predictor(schema: ClassSchema
     assert reports[-1].train_loss < reports[0].train_loss
     best = max(reports, key=lambda r: r.score)
     assert result.best_epoch == best.epoch and result.meta.metrics["epochs_run"] == 15
+    # calibrated on the validation scan: a temperature, and an ECE no worse than before
+    m = result.meta.metrics
+    assert 0.05 <= m["temperature"] <= 20
+    assert m["val_ece_calibrated"] <= m["val_ece"] + 1e-6
 
 
 def test_early_stopping_keeps_the_best_epoch(schema: ClassSchema) -> None:
