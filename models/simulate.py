@@ -45,11 +45,19 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from spherelabel.errors import ConfigError
-from spherelabel.oracle import STRATEGIES, OracleParams, PoolScan, annotate, empty_labels
+from spherelabel.oracle import (
+    STRATEGIES,
+    OracleParams,
+    PoolScan,
+    annotate,
+    empty_labels,
+    queue_candidates,
+)
 from spherelabel.oracle import seed_labels as seed_scan
 from spherelabel.oracle import select as select_pixels
 from spherelabel.scan import UNLABELLED
 from spherelabel.schemas import ClassSchema, load_schema
+from spherelabel.selection import top_classes
 
 from .checkpoint import load_checkpoint
 from .dataset import ScanSample
@@ -66,7 +74,7 @@ from .experiment import (
 )
 from .infer import resolve_device
 from .tiling import TileParams
-from .train import TrainParams, train_member
+from .train import ClassWeighting, TrainParams, train_member
 
 CPU_MEMBERS: tuple[str, ...] = ("unet_tiny", "segformer_mitb0", "deeplabv3p_mnv2")
 
@@ -81,7 +89,7 @@ class SimulateParams(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    strategies: list[str] = Field(default_factory=lambda: ["uncertainty", "random", "entropy"])
+    strategies: list[str] = Field(default_factory=lambda: list(STRATEGIES))
     rounds: int = Field(default=3, ge=1)
     budget: int = Field(default=4000, ge=1, description="pixels per round, whole pool")
     seed_pixels: int = Field(default=400, ge=1, description="seed pixels per pool scan")
@@ -100,6 +108,9 @@ class SimulateParams(BaseModel):
     batch_size: int = Field(default=4, ge=2)
     tiles: TileParams = TileParams(n_tiles=4, buffer=16)
     self_train: bool = Field(default=False, description="also learn from confident pseudo-labels")
+    tta_views: int = Field(default=1, ge=1, description="test-time views per member (inference)")
+    class_weighting: ClassWeighting = "median_frequency"
+    rare_repeat: int = Field(default=2, ge=1, description="epoch repeats of rare-class tiles")
     efficiency_sizes: list[int] = Field(default_factory=lambda: [1, 2])
     target: float = Field(default=0.95, gt=0, le=1)
     oracle: OracleParams = OracleParams()
@@ -130,6 +141,8 @@ class SimulateParams(BaseModel):
             tiles=self.tiles,
             seed=self.seed,
             device=self.device,
+            class_weighting=self.class_weighting,
+            rare_repeat=self.rare_repeat,
         )
 
 
@@ -180,7 +193,18 @@ def _training_set(
 def _point(
     round_: int, pool: Sequence[PoolScan], corrected: int, scores: dict[str, Any], train_s: float
 ) -> dict[str, Any]:
-    keys = ("miou_no_void", "miou", "oacc", "macc", "auprc_mi", "mean_mi")
+    keys = (
+        "miou_no_void",
+        "miou",
+        "oacc",
+        "oacc_no_void",
+        "macc",
+        "auprc_mi",
+        "auprc_entropy",
+        "error_rate",
+        "ece",
+        "mean_mi",
+    )
     return {
         "round": round_,
         "pixels": sum(p.labelled_pixels for p in pool),
@@ -333,8 +357,14 @@ def _strategy_job(
     curve = [start]
     srng = np.random.default_rng([params.seed, STRATEGIES.index(strategy)])
     for r in range(1, params.rounds + 1):
-        stats, _ = predict_all(ensemble, pool_samples, device=device)
-        picks = select_pixels(strategy, pool, stats, params.budget, params=params.oracle, rng=srng)
+        stats, _ = predict_all(ensemble, pool_samples, device=device, views=params.tta_views)
+        cands, top = None, []
+        if strategy == "queue":
+            cands = queue_candidates(pool, stats, [s.cube for s in pool_samples], params.oracle)
+            top = top_classes(cands, 20, params=params.oracle.selection)
+        picks = select_pixels(
+            strategy, pool, stats, params.budget, params=params.oracle, rng=srng, candidates=cands
+        )
         done = [
             annotate(p, m, st.pseudo_label) for p, m, st in zip(pool, picks, stats, strict=True)
         ]
@@ -353,10 +383,12 @@ def _strategy_job(
         if prev_dir != root / "round0":
             shutil.rmtree(prev_dir, ignore_errors=True)
         prev_dir = out_dir
-        test_stats, _ = predict_all(ensemble, test_samples, device=device)
+        test_stats, _ = predict_all(ensemble, test_samples, device=device, views=params.tta_views)
         scores = score_predictions(test_stats, test_samples, schema)
         point = _point(r, pool, sum(d.corrected for d in done), scores, ensemble.train_s)
         point["round_pixels"] = sum(d.annotated for d in done)
+        if cands is not None:
+            point["top20_classes"] = len(set(top))
         curve.append(point)
         _stamp(
             log,
@@ -371,10 +403,13 @@ _EFFICIENCY_KEYS = (
     "miou_no_void",
     "miou",
     "oacc",
+    "oacc_no_void",
     "macc",
     "macc_no_void",
     "auprc_mi",
     "auprc_entropy",
+    "error_rate",
+    "ece",
     "mean_mi",
 )
 
@@ -401,7 +436,7 @@ def _efficiency_job(
         params=params.train_params(epochs=params.reference_epochs),
         out_dir=root / f"full{n}",
     )
-    full_stats, infer_s = predict_all(full, test_samples, device=device)
+    full_stats, infer_s = predict_all(full, test_samples, device=device, views=params.tta_views)
     scores = score_predictions(full_stats, test_samples, schema)
     pixels = sum(
         np.count_nonzero(~s.void & (s.labels != UNLABELLED))
@@ -454,7 +489,7 @@ def _run(
             ]
         )
         base = _load(root / "round0", names, device, time.perf_counter() - t0)
-        base_stats, _ = predict_all(base, test_samples, device=device)
+        base_stats, _ = predict_all(base, test_samples, device=device, views=params.tta_views)
         scores0 = score_predictions(base_stats, test_samples, schema)
         start = _point(0, seeded, 0, scores0, base.train_s)
         _stamp(
@@ -496,10 +531,16 @@ def _run(
     target = params.target * float(reference["miou_no_void"] or 0.0)
     for result in strategies.values():
         result["pixels_to_target"] = pixels_to_reach(result["curve"], target)
+    counts = np.zeros(schema.num_classes, dtype=np.int64)
+    for t in test_samples:
+        if t.labels is not None:
+            known = ~t.void & (t.labels != UNLABELLED)
+            counts += np.bincount(t.labels[known], minlength=schema.num_classes)[: len(counts)]
     return {
         "params": params.model_dump(),
         "workers": workers,
         "classes": schema.names,
+        "class_share": (counts / max(int(counts.sum()), 1)).tolist(),
         "pool": [s.name for s in pool_samples],
         "test": [s.name for s in test_samples],
         "grid": list(pool_samples[0].shape),
