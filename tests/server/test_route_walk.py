@@ -105,7 +105,10 @@ def _garbage_body(op: dict[str, Any]) -> tuple[bytes, str] | None:
 def test_authentication_runs_before_body_parsing(
     client: TestClient, accounts: dict[Role, Account]
 ) -> None:
-    """A malformed body is 401 without a token and 403 for a role too low, never 422 first."""
+    """A malformed body is 401 without a token and 403 for a role too low, never 422 first. On
+    a project-scoped path (here an id nobody has) the low caller is a non-member: 404, as the
+    route's guard answers (the role inside a project: test_membership); where the body names the
+    project, only authentication comes first."""
     checked = 0
     for method, path, op in operations(client):
         garbage = _garbage_body(op)
@@ -123,7 +126,10 @@ def test_authentication_runs_before_body_parsing(
             r = client.request(
                 method.upper(), concrete(path), content=body, headers={**low, "Content-Type": ctype}
             )
-            assert r.status_code == 403, (method, path, r.status_code, r.text[:200])
+            want = 403
+            if op.get("x-project-scoped"):  # by the path: a non-member; by the body: unknown yet
+                want = 404 if "_id}" in path else 422
+            assert r.status_code == want, (method, path, r.status_code, r.text[:200])
         checked += 1
     assert checked >= 10
 
