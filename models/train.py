@@ -43,7 +43,7 @@ from .checkpoint import (
     software_versions,
 )
 from .dataset import ScanSample
-from .infer import autocast, evaluate, member_logits, resolve_device
+from .infer import autocast, evaluate, member_logits, member_probs, resolve_device
 from .inputs import InputSpec, fit_input_spec, stack_channels
 from .losses import class_weights, dice_ce_loss, pixel_weights, void_logits
 from .members import EncoderWeights, Fusion, MemberConfig, build_member
@@ -264,7 +264,11 @@ def train_member(
             break
     model.load_state_dict(best_state)
     if val:
-        meta.metrics.update(_temperature(model.eval(), inputs, params.tiles, val, schema, device))
+        calibration, calibrated = _temperature(
+            model.eval(), inputs, params.tiles, val, schema, device
+        )
+        meta.metrics.update(calibration)
+        best_probs = calibrated or best_probs  # what inference of this member will give
     meta.metrics["epochs_run"] = len(history)
     meta.metrics["history"] = [
         {"epoch": h.epoch, "train_loss": h.train_loss, "score": h.score} for h in history
@@ -281,24 +285,29 @@ def _temperature(
     val: Sequence[ScanSample],
     schema: ClassSchema,
     device: torch.device,
-) -> dict[str, float]:
+) -> tuple[dict[str, float], list[np.ndarray]]:
     """The temperature that calibrates the member on the validation scans' labelled pixels with
-    a return, and the ECE before and after (``spherelabel.temperature``)."""
+    a return, the ECE before and after (``spherelabel.temperature``), and each validation scan's
+    (K, H, W) float16 probabilities with it applied, as inference computes them (the ensemble's
+    join scores those; empty when there was nothing to fit)."""
     assert schema.void is not None
-    xs, ys = [], []
+    raws, xs, ys = [], [], []
     for s in val:
         assert s.labels is not None
         image = inputs.normalise(s.select(inputs.channels), s.void)
-        z = void_logits(member_logits(model, image, tiles, device=device)[None], schema.void)[0]
+        raw = member_logits(model, image, tiles, device=device)
+        z = void_logits(raw[None], schema.void)[0]
         keep = ~s.void & (s.labels != UNLABELLED) & (s.labels != schema.void)
+        raws.append(raw)
         xs.append(z.numpy()[:, keep].T)
         ys.append(s.labels[keep].astype(np.int64))
     x, y = np.concatenate(xs), np.concatenate(ys)
     if not len(y):
-        return {}
+        return {}, []
     t = fit_temperature(x, y)
     before, after = ece_before_after(x, y, t)
-    return {"temperature": t, "val_ece": before, "val_ece_calibrated": after}
+    probs = [member_probs(raw / t, schema.void).numpy().astype(np.float16) for raw in raws]
+    return {"temperature": t, "val_ece": before, "val_ece_calibrated": after}, probs
 
 
 def _score(scores: dict[str, Any] | None, loss: float) -> float:

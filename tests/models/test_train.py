@@ -208,7 +208,7 @@ def test_progress_after_every_batch_and_a_raising_callback_stops_training(
             [],
             schema=schema,
             stack="IRZ",
-            params=_params(epochs=5, batch_size=2),
+            params=_params(epochs=5, batch_size=2, rare_repeat=1),  # no repeated rare tiles
             progress=progress,
         )
     # 6 tiles in batches of 2: the first two batches of epoch 1 are 1/15 and 2/15 of the run
@@ -228,7 +228,7 @@ def test_time_budget_stops_after_the_epoch_that_spends_it(schema: ClassSchema) -
     assert len(result.history) == 1 and result.best_epoch == 1
 
 
-def test_val_probs_are_the_best_epochs_member_probabilities(schema: ClassSchema) -> None:
+def test_val_probs_are_the_best_members_calibrated_probabilities(schema: ClassSchema) -> None:
     from models.infer import member_logits, member_probs
 
     val = [toy_scan("c", 2), toy_scan("d", 3)]
@@ -245,6 +245,7 @@ def test_val_probs_are_the_best_epochs_member_probabilities(schema: ClassSchema)
     for sample, stored in zip(val, result.val_probs, strict=True):
         image = inputs.normalise(sample.select(inputs.channels), sample.void)
         z = member_logits(result.model, image, TILES, device=torch.device("cpu"))
-        fresh = member_probs(z, int(schema.void or 0)).numpy()
+        temperature = float(result.meta.metrics["temperature"])  # as inference applies it
+        fresh = member_probs(z / temperature, int(schema.void or 0)).numpy()
         assert stored.dtype == np.float16 and stored.shape == fresh.shape
         assert np.abs(stored.astype(np.float32) - fresh).max() < 2e-3

@@ -36,6 +36,7 @@ from server.db import (
     Role,
     Scan,
 )
+from server.db.members import ProjectMember
 from server.db.migrate import upgrade
 from server.schemas.projects import ProjectCreate
 from server.services import jobs as jobs_service
@@ -217,6 +218,10 @@ def clone_project(ctx: WorkerContext, template_id: int) -> int:
         )
         session.add(project)
         session.flush()
+        for m in session.scalars(
+            sa.select(ProjectMember).where(ProjectMember.project_id == template_id)
+        ):
+            session.add(ProjectMember(project_id=project.id, user_id=m.user_id, role=m.role))
         scans = list(session.scalars(sa.select(Scan).where(Scan.project_id == template_id)))
         for s in scans:
             copy = Scan(
