@@ -162,8 +162,8 @@ export async function fetchBitmap(url) {
 }
 
 /**
- * A small preview of a scan for lists: its first stack, scaled down in the browser (the API has
- * no thumbnail route; see frontend/API_NEEDS.md).
+ * A small preview of a scan for lists: its first stack, scaled down in the browser (the server's
+ * thumbnail route is not used here yet).
  * @param {number} scanId @param {number} [width] pixels
  * @returns {Promise<ImageBitmap>}
  */

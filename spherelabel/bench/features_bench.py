@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -27,7 +28,7 @@ from .report import markdown_table, write_results
 
 SHARED = Path(__file__).resolve().parents[3] / "shared" / "data"
 RIEGL = SHARED / "tls" / "rtls_riegl_vz400i_single_scan.laz"
-WORKDIR = Path("/tmp/spherelabel-bench-features")
+WORKDIR = Path(tempfile.gettempdir()) / "spherelabel-bench-features"
 JAK_SUBSAMPLE = 100_000
 
 

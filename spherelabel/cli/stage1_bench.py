@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ def register_bench(bench: Any) -> None:
     p.add_argument(
         "--workdir",
         type=Path,
-        default=Path("/tmp/spherelabel-bench-features"),
+        default=Path(tempfile.gettempdir()) / "spherelabel-bench-features",
         help="scratch folder for the prepared inputs",
     )
     p.set_defaults(func=_bench_features)

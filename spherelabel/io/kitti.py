@@ -32,7 +32,8 @@ def labels_path(path: Path) -> Path | None:
     return None
 
 
-def read(path: Path, opts: ReadOptions) -> list[RawScan]:
+def point_count(path: Path) -> int:
+    """Points in a KITTI .bin file, from its size; ScanReadError when it is not whole records."""
     size = path.stat().st_size
     if size % RECORD.itemsize:
         raise ScanReadError(
@@ -41,6 +42,11 @@ def read(path: Path, opts: ReadOptions) -> list[RawScan]:
             path=path,
             hint="the file is truncated or not a KITTI .bin scan",
         )
+    return size // RECORD.itemsize
+
+
+def read(path: Path, opts: ReadOptions) -> list[RawScan]:
+    point_count(path)
     points = np.fromfile(path, dtype=RECORD)
     raw = RawScan(
         xyz=points["xyz"].astype(np.float64),

@@ -73,7 +73,8 @@ def _crs(las: laspy.LasData) -> str | None:
     return None
 
 
-def _open(path: Path) -> laspy.LasData:
+def check_signature(path: Path) -> None:
+    """ScanReadError unless the file starts with the LAS signature (LAZ too)."""
     with path.open("rb") as fh:
         signature = fh.read(4)
     if signature != b"LASF":
@@ -82,6 +83,10 @@ def _open(path: Path) -> laspy.LasData:
             path=path,
             hint="the file is not LAS/LAZ or is damaged",
         )
+
+
+def _open(path: Path) -> laspy.LasData:
+    check_signature(path)
     try:
         return laspy.read(path)
     except Exception as exc:  # laspy, lazrs and numpy all raise on damaged files

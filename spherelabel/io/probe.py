@@ -143,14 +143,9 @@ def _ply(path: Path) -> list[ScanHead]:
 def _las(path: Path) -> list[ScanHead]:
     import laspy
 
-    with path.open("rb") as fh:
-        signature = fh.read(4)
-    if signature != b"LASF":
-        raise ScanReadError(
-            f"wrong header: a LAS/LAZ file starts with 'LASF', this one with {signature!r}",
-            path=path,
-            hint="the file is not LAS/LAZ or is damaged",
-        )
+    from .las import check_signature
+
+    check_signature(path)
     try:
         with laspy.open(path) as reader:
             header = reader.header
@@ -328,31 +323,16 @@ def _npz(path: Path) -> list[ScanHead]:
 
 
 def _kitti(path: Path) -> list[ScanHead]:
-    from .kitti import RECORD
+    from .kitti import point_count
 
-    size = path.stat().st_size
-    if size % RECORD.itemsize:
-        raise ScanReadError(
-            f"size {size:,} bytes is not a multiple of {RECORD.itemsize} "
-            "(float32 x, y, z, remission)",
-            path=path,
-            hint="the file is truncated or not a KITTI .bin scan",
-        )
-    return [ScanHead(path.stem, size // RECORD.itemsize)]
+    return [ScanHead(path.stem, point_count(path))]
 
 
 def _semantic3d(path: Path) -> list[ScanHead]:
-    from .semantic3d import COLUMNS
+    from .semantic3d import check_first_row
 
     with path.open("rb") as fh:
-        first = fh.readline(1 << 16).split()
-    if len(first) != COLUMNS:
-        raise ScanReadError(
-            f"a Semantic3D row has {COLUMNS} values (x y z intensity r g b), "
-            f"the first has {len(first)}",
-            path=path,
-            hint="for other layouts read it as format 'text' with columns=",
-        )
+        check_first_row(fh.readline(1 << 16), path)
     return [ScanHead(path.stem, None)]
 
 

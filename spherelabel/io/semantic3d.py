@@ -25,16 +25,21 @@ def labels_path(path: Path) -> Path:
     return path.with_suffix(".labels")
 
 
-def read(path: Path, opts: ReadOptions) -> list[RawScan]:
-    data = path.read_bytes()
-    first = data.split(b"\n", 1)[0].split()
-    if len(first) != COLUMNS:
+def check_first_row(first: bytes, path: Path) -> None:
+    """ScanReadError unless the file's first line ``first`` has the Semantic3D columns."""
+    values = first.split()
+    if len(values) != COLUMNS:
         raise ScanReadError(
             f"a Semantic3D row has {COLUMNS} values (x y z intensity r g b), "
-            f"the first has {len(first)}",
+            f"the first has {len(values)}",
             path=path,
             hint="for other layouts read it as format 'text' with columns=",
         )
+
+
+def read(path: Path, opts: ReadOptions) -> list[RawScan]:
+    data = path.read_bytes()
+    check_first_row(data.split(b"\n", 1)[0], path)
     table = parse_numbers(data, COLUMNS, path=path)
     raw = RawScan(
         xyz=table[:, :3],

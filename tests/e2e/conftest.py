@@ -9,6 +9,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 from collections.abc import Iterator
@@ -22,7 +23,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 # The tests' screenshots prove the page renders; they never overwrite the docs' images, which
 # scripts/screenshots.py takes of the real demo. Set the variable to keep them somewhere.
-SCREENSHOTS = Path(os.environ.get("SPHERELABEL_SCREENSHOT_DIR", "/tmp/spherelabel-e2e-screenshots"))
+SCREENSHOTS = Path(
+    os.environ.get("SPHERELABEL_SCREENSHOT_DIR")
+    or Path(tempfile.gettempdir()) / "spherelabel-e2e-screenshots"
+)
 PASSWORD = "correct horse battery"
 USERS = {
     "ana": "annotator",
