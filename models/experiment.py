@@ -139,14 +139,21 @@ def train_ensemble(
 
 
 def predict_all(
-    ensemble: Ensemble, samples: Sequence[ScanSample], *, device: torch.device, views: int = 1
+    ensemble: Ensemble,
+    samples: Sequence[ScanSample],
+    *,
+    device: torch.device,
+    views: int = 1,
+    mc_samples: int = 1,
 ) -> tuple[list[EnsembleStats], float]:
-    """The ensemble's outputs on each sample (``views`` test-time views per member) and the
-    median seconds per scan."""
+    """The ensemble's outputs on each sample (``views`` test-time views and ``mc_samples``
+    MC-dropout passes per member) and the median seconds per scan."""
     stats, times = [], []
     for s in samples:
         t0 = time.perf_counter()
-        stats.append(predict_sample(ensemble.members, s, device=device, views=views))
+        stats.append(
+            predict_sample(ensemble.members, s, device=device, views=views, mc_samples=mc_samples)
+        )
         times.append(time.perf_counter() - t0)
     return stats, float(np.median(times)) if times else 0.0
 

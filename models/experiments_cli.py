@@ -163,6 +163,26 @@ def register(subparsers: Any) -> None:
         help="test-time views per member: the scan, its mirror, then both rolled in azimuth",
     )
     s.add_argument(
+        "--mc-samples",
+        type=int,
+        default=1,
+        metavar="N",
+        help="MC-dropout passes per view (dropout before the head kept on at inference)",
+    )
+    s.add_argument(
+        "--head-dropout",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="train with channel dropout of rate P before the head (MC-dropout's own rate)",
+    )
+    s.add_argument(
+        "--loss",
+        default="dice_ce",
+        choices=["dice_ce", "lovasz_ce"],
+        help="training loss: the paper's Dice + CE, or Lovász-softmax + CE",
+    )
+    s.add_argument(
         "--class-weighting",
         default="median_frequency",
         choices=["none", "median_frequency", "effective_number"],
@@ -288,6 +308,9 @@ def run_simulate(args: argparse.Namespace) -> int:
         tiles=_validated(TileParams, n_tiles=args.tiles, buffer=args.buffer),
         self_train=args.self_train,
         tta_views=args.tta_views,
+        mc_samples=args.mc_samples,
+        head_dropout=args.head_dropout,
+        loss=args.loss,
         class_weighting=args.class_weighting,
         rare_repeat=args.rare_repeat,
         efficiency_sizes=args.efficiency_sizes,

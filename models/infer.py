@@ -26,6 +26,8 @@ from spherelabel.uncertainty import Combine, EnsembleStats, ensemble_stats
 
 from .checkpoint import LoadedMember
 from .dataset import ScanSample
+from .dropout import HeadDropout
+from .dropout import mc_rate as dropout_rate
 from .inputs import InputSpec
 from .losses import void_logits
 from .tiling import TileParams, cut_tiles, plan_tiles, stitch
@@ -136,35 +138,49 @@ def predict_sample(
     combine: Combine = "mean_prob",
     batch_size: int | None = None,
     views: int = 1,
+    mc_samples: int = 1,
+    mc_rate: float | None = None,
     progress: ProgressFn = no_progress,
 ) -> EnsembleStats:
     """The ensemble's outputs for one scan (pseudo-label, confidence, entropies, MI, members).
 
-    views: test-time views per member (``tta_views``); every (member, view) pair counts as one
-    member of the ensemble, so the mutual information also measures disagreement across views;
-    ``member_labels`` stays one map per member (the argmax of its mean over views).
+    views: test-time views per member (``tta_views``); mc_samples: stochastic passes per view with
+    dropout before the head (MC-dropout, rate ``mc_rate`` or the member's own, ``dropout.mc_rate``;
+    1 = deterministic). Every (member, view, sample) triple counts as one member of the ensemble,
+    so the mutual information also measures disagreement across views and dropout samples;
+    ``member_labels`` stays one map per member (the argmax of its mean over them).
     A member trained with validation scans divides its logits by the temperature fitted on them
     (``metrics["temperature"]``, 1 otherwise): calibrated confidence, the same labels.
     """
     check_members(members)
+    if mc_samples < 1:
+        raise ConfigError(f"MC-dropout samples must be >= 1, got {mc_samples}")
     void_id = _void_id(members[0])
     probs, logits = [], []
-    plan = tta_views(views, sample.shape[1])
+    plan = [view for view in tta_views(views, sample.shape[1]) for _ in range(mc_samples)]
     for i, m in enumerate(members):
         image = m.meta.inputs.normalise(sample.select(m.meta.inputs.channels), sample.void)
         temperature = float(m.meta.metrics.get("temperature", 1.0))
-        for roll, flip in plan:
-            z = member_logits(
-                m.model,
-                _view(image, roll, flip),
-                m.meta.tiles,
-                device=device,
-                batch_size=batch_size,
-            )
-            z = _unview(z, roll, flip) / temperature
-            probs.append(member_probs(z, void_id).numpy())
-            if combine == "mean_logit":
-                logits.append(void_logits(z[None], void_id)[0].numpy())
+        dropout = None
+        if mc_samples > 1:
+            dropout = HeadDropout(m.model, dropout_rate(m.meta.train, mc_rate))
+            dropout.sampling = True
+        try:
+            for roll, flip in plan:
+                z = member_logits(
+                    m.model,
+                    _view(image, roll, flip),
+                    m.meta.tiles,
+                    device=device,
+                    batch_size=batch_size,
+                )
+                z = _unview(z, roll, flip) / temperature
+                probs.append(member_probs(z, void_id).numpy())
+                if combine == "mean_logit":
+                    logits.append(void_logits(z[None], void_id)[0].numpy())
+        finally:
+            if dropout is not None:
+                dropout.remove()
         progress((i + 1) / len(members), f"member {m.name}")
     stats = ensemble_stats(
         np.stack(probs),

@@ -1,4 +1,6 @@
-"""The training loss: 0.5 Dice + 0.5 cross-entropy (paper, Eqs. S2), with per-pixel weights.
+"""The training loss: 0.5 Dice + 0.5 cross-entropy (paper, Eqs. S2), with per-pixel weights, or
+Lovász-softmax + cross-entropy (Berman et al. 2018: a convex surrogate of each class's IoU, so a
+thin class counts as much as ground however few pixels it has).
 
 A pixel's weight is 1 for a human-verified label, a smaller value for a confident pseudo-label and 0
 for everything the loss must not see: label 255 (not labelled), Void (no return; known from the
@@ -133,3 +135,59 @@ def class_weights(
     weight[present] = weight[present].clamp(1.0 / max_weight, max_weight)
     normalise(weight)
     return weight.float()
+
+
+def lovasz_softmax(
+    logits: torch.Tensor, labels: torch.Tensor, weight: torch.Tensor, *, void_id: int
+) -> torch.Tensor:
+    """Lovász-softmax over the pixels with weight > 0 (scalar tensor), averaged over the classes
+    present among them; 0 when no pixel has weight.
+
+    Args:
+        logits: (B, K, h, w) raw network outputs (computed in float32, Void masked out).
+        labels: (B, h, w) integer class ids (any value where ``weight`` is 0).
+        weight: (B, h, w) float32 >= 0; only its support counts (the surrogate is of a set's IoU,
+            so per-pixel weights beyond in/out have no meaning here).
+    """
+    k = logits.shape[1]
+    prob = F.softmax(void_logits(logits, void_id), dim=1).permute(0, 2, 3, 1).reshape(-1, k)
+    keep = (weight > 0).reshape(-1)
+    prob, target = prob[keep], labels.long().reshape(-1)[keep]
+    losses = []
+    for c in torch.unique(target).tolist():
+        fg = (target == c).float()
+        errors, order = (fg - prob[:, c]).abs().sort(descending=True)
+        losses.append(errors @ _lovasz_grad(fg[order]))
+    if not losses:
+        return 0.0 * logits.sum()
+    return torch.stack(losses).mean()
+
+
+def _lovasz_grad(fg_sorted: torch.Tensor) -> torch.Tensor:
+    """(N,) gradient of the Lovász extension of the Jaccard loss at the sorted errors (Alg. 1)."""
+    gts = fg_sorted.sum()
+    intersection = gts - fg_sorted.cumsum(0)
+    union = gts + (1.0 - fg_sorted).cumsum(0)
+    jaccard = 1.0 - intersection / union
+    jaccard[1:] = jaccard[1:] - jaccard[:-1].clone()
+    return jaccard
+
+
+def training_loss(
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    weight: torch.Tensor,
+    *,
+    void_id: int,
+    kind: str,
+    dice_share: float = 0.5,
+) -> torch.Tensor:
+    """The loss named ``kind``: ``"dice_ce"`` (the paper's) or ``"lovasz_ce"`` (0.5 Lovász-softmax
+    + 0.5 weighted CE; ``dice_share`` is then the Lovász share). Shapes as in ``dice_ce_loss``."""
+    if kind == "dice_ce":
+        return dice_ce_loss(logits, labels, weight, void_id=void_id, dice_share=dice_share)
+    if kind != "lovasz_ce":
+        raise ValueError(f"unknown loss {kind!r}")
+    ce = dice_ce_loss(logits, labels, weight, void_id=void_id, dice_share=0.0)
+    lovasz = lovasz_softmax(logits, labels, weight, void_id=void_id)
+    return dice_share * lovasz + (1.0 - dice_share) * ce

@@ -74,7 +74,7 @@ from .experiment import (
 )
 from .infer import resolve_device
 from .tiling import TileParams
-from .train import ClassWeighting, TrainParams, train_member
+from .train import ClassWeighting, LossKind, TrainParams, train_member
 
 CPU_MEMBERS: tuple[str, ...] = ("unet_tiny", "segformer_mitb0", "deeplabv3p_mnv2")
 
@@ -109,6 +109,9 @@ class SimulateParams(BaseModel):
     tiles: TileParams = TileParams(n_tiles=4, buffer=16)
     self_train: bool = Field(default=False, description="also learn from confident pseudo-labels")
     tta_views: int = Field(default=1, ge=1, description="test-time views per member (inference)")
+    mc_samples: int = Field(default=1, ge=1, description="MC-dropout passes per view (inference)")
+    head_dropout: float = Field(default=0.0, ge=0, lt=1, description="dropout before the head")
+    loss: LossKind = "dice_ce"
     class_weighting: ClassWeighting = "median_frequency"
     rare_repeat: int = Field(default=2, ge=1, description="epoch repeats of rare-class tiles")
     efficiency_sizes: list[int] = Field(default_factory=lambda: [1, 2])
@@ -129,6 +132,11 @@ class SimulateParams(BaseModel):
         return value
 
     @property
+    def view_options(self) -> dict[str, int]:
+        """``predict_all``'s test-time views and MC-dropout passes."""
+        return {"views": self.tta_views, "mc_samples": self.mc_samples}
+
+    @property
     def reference_epochs(self) -> int:
         return self.full_epochs or self.epochs + self.rounds * self.finetune_epochs
 
@@ -143,6 +151,8 @@ class SimulateParams(BaseModel):
             device=self.device,
             class_weighting=self.class_weighting,
             rare_repeat=self.rare_repeat,
+            loss=self.loss,
+            head_dropout=self.head_dropout,
         )
 
 
@@ -357,7 +367,7 @@ def _strategy_job(
     curve = [start]
     srng = np.random.default_rng([params.seed, STRATEGIES.index(strategy)])
     for r in range(1, params.rounds + 1):
-        stats, _ = predict_all(ensemble, pool_samples, device=device, views=params.tta_views)
+        stats, _ = predict_all(ensemble, pool_samples, device=device, **params.view_options)
         cands, top = None, []
         if strategy == "queue":
             cands = queue_candidates(pool, stats, [s.cube for s in pool_samples], params.oracle)
@@ -383,7 +393,7 @@ def _strategy_job(
         if prev_dir != root / "round0":
             shutil.rmtree(prev_dir, ignore_errors=True)
         prev_dir = out_dir
-        test_stats, _ = predict_all(ensemble, test_samples, device=device, views=params.tta_views)
+        test_stats, _ = predict_all(ensemble, test_samples, device=device, **params.view_options)
         scores = score_predictions(test_stats, test_samples, schema)
         point = _point(r, pool, sum(d.corrected for d in done), scores, ensemble.train_s)
         point["round_pixels"] = sum(d.annotated for d in done)
@@ -436,7 +446,7 @@ def _efficiency_job(
         params=params.train_params(epochs=params.reference_epochs),
         out_dir=root / f"full{n}",
     )
-    full_stats, infer_s = predict_all(full, test_samples, device=device, views=params.tta_views)
+    full_stats, infer_s = predict_all(full, test_samples, device=device, **params.view_options)
     scores = score_predictions(full_stats, test_samples, schema)
     pixels = sum(
         np.count_nonzero(~s.void & (s.labels != UNLABELLED))
@@ -489,7 +499,7 @@ def _run(
             ]
         )
         base = _load(root / "round0", names, device, time.perf_counter() - t0)
-        base_stats, _ = predict_all(base, test_samples, device=device, views=params.tta_views)
+        base_stats, _ = predict_all(base, test_samples, device=device, **params.view_options)
         scores0 = score_predictions(base_stats, test_samples, schema)
         start = _point(0, seeded, 0, scores0, base.train_s)
         _stamp(

@@ -43,13 +43,15 @@ from .checkpoint import (
     software_versions,
 )
 from .dataset import ScanSample
+from .dropout import HeadDropout
 from .infer import autocast, evaluate, member_logits, member_probs, resolve_device
 from .inputs import InputSpec, fit_input_spec, stack_channels
-from .losses import class_weights, dice_ce_loss, pixel_weights, void_logits
+from .losses import class_weights, pixel_weights, training_loss, void_logits
 from .members import EncoderWeights, Fusion, MemberConfig, build_member
 from .tiling import TileParams, core_mask, cut_tiles, plan_tiles
 
 ClassWeighting = Literal["none", "median_frequency", "effective_number"]
+LossKind = Literal["dice_ce", "lovasz_ce"]
 
 
 class TrainParams(BaseModel):
@@ -76,7 +78,13 @@ class TrainParams(BaseModel):
     pseudo_threshold: float = Field(
         default=0.9, ge=0, le=1, description="min confidence of a pseudo-label"
     )
-    dice_share: float = Field(default=0.5, ge=0, le=1)
+    loss: LossKind = Field(
+        default="dice_ce", description="dice_ce (the paper's) or lovasz_ce (Lovász-softmax + CE)"
+    )
+    dice_share: float = Field(default=0.5, ge=0, le=1, description="Dice (or Lovász) share")
+    head_dropout: float = Field(
+        default=0.0, ge=0, lt=1, description="channel dropout before the head (MC-dropout)"
+    )
     class_weighting: ClassWeighting = Field(
         default="median_frequency",
         description="loss weight per class from the training labels (rare classes count more)",
@@ -189,6 +197,7 @@ def train_member(
     model = build_member(config, encoder_weights=None if warm else encoder_weights)
     if warm is not None:
         _warm_start(model, config, schema, warm, init_from)
+    dropout = HeadDropout(model, params.head_dropout) if params.head_dropout > 0 else None
     model.to(device).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=params.lr, weight_decay=params.weight_decay)
     scaler = torch.amp.GradScaler("cuda", enabled=params.amp and device.type == "cuda")
@@ -263,6 +272,8 @@ def train_member(
         if budget is not None and time.perf_counter() - started >= budget:
             break
     model.load_state_dict(best_state)
+    if dropout is not None:
+        dropout.remove()  # the saved member is a plain smp model; inference hooks its own
     if val:
         calibration, calibrated = _temperature(
             model.eval(), inputs, params.tiles, val, schema, device
@@ -447,7 +458,7 @@ def _epoch(
         opt.zero_grad(set_to_none=True)
         with autocast(device, p.amp):
             logits = model(xb)
-        loss = dice_ce_loss(logits, yb, wb, void_id=void_id, dice_share=p.dice_share)
+        loss = training_loss(logits, yb, wb, void_id=void_id, kind=p.loss, dice_share=p.dice_share)
         scaler.scale(loss).backward()
         scaler.step(opt)
         scaler.update()

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from models.checkpoint import LoadedMember
+from models.dropout import DEFAULT_MC_RATE, mc_rate
 from models.infer import predict_sample, tta_views
 from models.tiling import TileParams
 from models.train import TrainParams, train_member
@@ -95,3 +96,35 @@ def test_test_time_views_of_a_per_pixel_model_agree(
     real = predict_sample(members, sample, device=CPU, views=4)
     assert real.member_labels.shape[0] == 2
     assert real.mutual_info.max() > 0 and one.pseudo_label.shape == real.pseudo_label.shape
+
+
+def test_mc_dropout_samples_disagree_and_leave_the_member_deterministic(
+    members: list[LoadedMember],
+) -> None:
+    """Dropout kept on at inference: the passes differ (MI > 0 from one member), the mean stays
+    a probability map, and afterwards the member answers deterministically again."""
+    sample = toy_scan("x", 5)
+    alone = predict_sample([members[0]], sample, device=CPU)
+    assert np.all(alone.mutual_info == 0)
+    mc = predict_sample([members[0]], sample, device=CPU, mc_samples=3, mc_rate=0.3)
+    assert mc.mutual_info.max() > 0 and mc.member_labels.shape[0] == 1
+    np.testing.assert_allclose(mc.probs.sum(axis=0), 1.0, atol=1e-5)
+    again = predict_sample([members[0]], sample, device=CPU)
+    np.testing.assert_allclose(again.probs, alone.probs, atol=1e-6)
+
+
+def test_training_with_head_dropout_records_the_rate(schema: ClassSchema) -> None:
+    params = TrainParams(
+        epochs=1,
+        batch_size=3,
+        device="cpu",
+        head_dropout=0.2,
+        loss="lovasz_ce",
+        tiles=TileParams(n_tiles=3, buffer=16),
+    )
+    r = train_member("unet_tiny", [toy_scan("a", 0)], [], schema=schema, stack="IRZ", params=params)
+    assert r.meta.train["head_dropout"] == 0.2 and r.meta.train["loss"] == "lovasz_ce"
+    head = r.model.segmentation_head
+    # the saved member is a plain smp model
+    assert isinstance(head, torch.nn.Module) and not head._forward_pre_hooks
+    assert mc_rate(r.meta.train) == 0.2 and mc_rate({}) == DEFAULT_MC_RATE

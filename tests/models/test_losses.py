@@ -7,7 +7,13 @@ import math
 import pytest
 import torch
 
-from models.losses import class_weights, dice_ce_loss, pixel_weights
+from models.losses import (
+    class_weights,
+    dice_ce_loss,
+    lovasz_softmax,
+    pixel_weights,
+    training_loss,
+)
 
 VOID = 0
 
@@ -84,3 +90,35 @@ def test_class_weights_favour_rare_classes_and_keep_the_loss_scale() -> None:
     assert torch.all(class_weights(counts, kind="none") == 1.0)
     with pytest.raises(ValueError, match="unknown class weighting"):
         class_weights(counts, kind="inverse")
+
+
+def test_lovasz_softmax_is_zero_for_a_perfect_prediction_and_grows_with_errors() -> None:
+    labels = torch.tensor([[[1, 1, 2, 3], [2, 2, 3, 3]]])
+    weight = torch.ones(1, 2, 4)
+    onehot = torch.nn.functional.one_hot(labels, 4).permute(0, 3, 1, 2).float()
+    perfect = lovasz_softmax(onehot * 50.0, labels, weight, void_id=VOID)
+    assert float(perfect) == pytest.approx(0.0, abs=1e-6)
+    wrong = onehot.clone()
+    wrong[0, :, 0, 0] = torch.tensor([0.0, 0.0, 1.0, 0.0])  # one pixel of class 1 called 2
+    one_error = lovasz_softmax(wrong * 50.0, labels, weight, void_id=VOID)
+    # class 1: IoU 1/2 -> loss 1/2; class 2: IoU 3/4 -> 1/4; class 3: 0. Mean over 3 classes.
+    assert float(one_error) == pytest.approx((0.5 + 0.25) / 3, abs=1e-4)
+
+
+def test_lovasz_ce_sees_only_weighted_pixels_and_never_void() -> None:
+    torch.manual_seed(2)
+    labels = torch.randint(1, 5, (2, 6, 8))
+    void = torch.zeros(2, 6, 8, dtype=torch.bool)
+    void[0, :, :2] = True
+    labels[void] = VOID
+    weight = pixel_weights(labels, void, void_id=VOID)
+    logits = torch.randn(2, 5, 6, 8, requires_grad=True)
+    loss = training_loss(logits, labels, weight, void_id=VOID, kind="lovasz_ce")
+    loss.backward()
+    grad = logits.grad.abs().sum(dim=1)
+    assert torch.all(grad[weight == 0] == 0) and torch.all(grad[weight > 0] > 0)
+    assert torch.all(logits.grad[:, VOID] == 0)
+    none = training_loss(logits, labels, torch.zeros_like(weight), void_id=VOID, kind="lovasz_ce")
+    assert float(none.detach()) == 0.0
+    with pytest.raises(ValueError, match="unknown loss"):
+        training_loss(logits, labels, weight, void_id=VOID, kind="focal")
