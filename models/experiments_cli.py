@@ -145,6 +145,12 @@ def register(subparsers: Any) -> None:
     s.add_argument("--target", type=float, default=0.95, help="share of the full mIoU to reach")
     s.add_argument("--min-area", type=int, default=8, help="smallest review region (pixels)")
     s.add_argument(
+        "--queue-map",
+        default="mutual_info",
+        choices=["mutual_info", "entropy"],
+        help="uncertainty map the queue strategy scores regions by (a project's review map)",
+    )
+    s.add_argument(
         "--top-fraction",
         type=float,
         default=0.05,
@@ -274,6 +280,7 @@ def _labelled(args: argparse.Namespace) -> tuple[list[Any], Any]:
 def run_simulate(args: argparse.Namespace) -> int:
     from spherelabel.oracle import OracleParams
     from spherelabel.review import ReviewParams
+    from spherelabel.selection import SelectionParams
 
     from .simulate import SimulateParams, run_simulation
     from .simulation_report import (
@@ -315,7 +322,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         rare_repeat=args.rare_repeat,
         efficiency_sizes=args.efficiency_sizes,
         target=args.target,
-        oracle=OracleParams(review=review),
+        oracle=OracleParams(review=review, selection=SelectionParams(map=args.queue_map)),
         seed=args.seed,
         device=args.device,
         workers=args.workers,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import re
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -103,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     mparams = MapParams(aggregate="mean" if args.mean else "winner")
     if not args.file.is_file():
         raise ScanReadError("no such file", path=args.file)
-    with cli_bar(f"project {args.file.name}", enabled=sys.stderr.isatty()) as bar:
+    with cli_bar(f"project {args.file.name}") as bar:
         bar(0.0, "reading")
         scans = read_resolved(args)
         schema = load_schema(args.schema) if args.schema else None

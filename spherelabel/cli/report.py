@@ -5,7 +5,6 @@ server's CLI module registers in ``spherelabel.report.source``)."""
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -141,7 +140,7 @@ def _build(source: Any, args: argparse.Namespace, params: Any) -> int:
     from ..progress import cli_bar
     from ..report import build_report
 
-    with cli_bar("report", enabled=sys.stderr.isatty()) as bar:
+    with cli_bar("report") as bar:
         path = build_report(source, args.out, params, progress=bar)
     print(path)
     return 0

@@ -84,13 +84,12 @@ def _refine_params(args: argparse.Namespace) -> Any:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    import sys
 
     from ..export import export_projected
     from ..progress import cli_bar
 
     params = _refine_params(args)
-    with cli_bar("export", enabled=sys.stderr.isatty()) as bar:
+    with cli_bar("export") as bar:
         records = export_projected(
             args.data,
             args.out,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -122,7 +121,7 @@ def run_synth(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for i in range(args.scans):
-        with cli_bar(f"scan {i + 1}/{args.scans}", enabled=sys.stderr.isatty()) as bar:
+        with cli_bar(f"scan {i + 1}/{args.scans}") as bar:
             scan = generate_scan(args.preset, args.seed + i, params, bar)
         path = write_scan(scan, out / f"{scan.name}{FORMAT_SUFFIX[args.fmt]}", fmt=args.fmt)
         written.append({"file": path.name, "seed": args.seed + i, "points": len(scan)})
