@@ -8,6 +8,8 @@ COPY spherelabel spherelabel
 COPY models models
 COPY server server
 COPY workers workers
+COPY experiments experiments
+COPY app app
 COPY frontend frontend
 RUN pip install --no-cache-dir .
 ENV SPHERELABEL_DATA_DIR=/data \

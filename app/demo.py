@@ -122,7 +122,7 @@ def _synthesise(folder: Path, n: int, seed: int) -> list[Path]:
 
 
 def _cli(*argv: str) -> list[str]:
-    return [sys.executable, "-m", "spherelabel.cli.main", *argv]
+    return [sys.executable, "-m", "app.main", *argv]
 
 
 def _start(argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:

@@ -1,39 +1,52 @@
 """The ``spherelabel`` console script: the composition root of the CLI.
 
-Each package owns its subcommands in a ``cli`` module exposing ``register(subparsers)`` and, for
-benchmarks, ``register_bench(bench_subparsers)``. Modules are imported here by name, so the domain
-core never imports ``models``/``server``/``workers``; those modules import torch/fastapi lazily
-inside their handlers, so ``spherelabel --help`` stays fast. Bad input exits 2 with one line on
-stderr.
+Each package owns its subcommands in a ``cli`` module exposing ``register(subparsers)``; the lab's
+benchmarks expose ``register_bench(bench_subparsers)``. This shell sits above every package, so it
+imports them directly; their handlers import torch, FastAPI and SQLAlchemy lazily, so
+``spherelabel --help`` stays fast. Bad input exits 2 with one line on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
-from collections.abc import Sequence
-from typing import NoReturn
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn
 
-from ..errors import SphereLabelError
+from experiments.cli import bench as product_bench
+from experiments.cli import frontend_bench, pose_bench, stage1_bench
+from experiments.cli import simulate as simulate_cli
+from models import cli as models_cli
+from server import cli as server_cli
+from spherelabel.cli import io_commands, project, report, stage3, synth
+from spherelabel.errors import SphereLabelError
+from workers import cli as workers_cli
 
-COMMAND_MODULES: list[str] = [
-    # one line per module that registers subcommands; keep sorted
-    "models.cli",
-    "models.experiments_cli",
-    "server.cli",
-    "server.report_cli",
-    "spherelabel.cli.frontend_bench",
-    "spherelabel.cli.io_commands",
-    "spherelabel.cli.pose_bench",
-    "spherelabel.cli.project",
-    "spherelabel.cli.report",
-    "spherelabel.cli.stage1_bench",
-    "spherelabel.cli.stage3",
-    "spherelabel.cli.synth",
-    "workers.cli",
-    "workers.demo",
-]
+from . import demo, report_project
+
+Register = Callable[[Any], None]
+
+COMMANDS: tuple[Register, ...] = (
+    # one line per package module that adds subcommands
+    io_commands.register,
+    project.register,
+    report.register,
+    stage3.register,
+    synth.register,
+    models_cli.register,
+    server_cli.register,
+    workers_cli.register,
+    simulate_cli.register,
+    report_project.register,
+    demo.register,
+)
+BENCHMARKS: tuple[Register, ...] = (
+    # one line per module that adds `spherelabel bench` subcommands
+    product_bench.register_bench,
+    frontend_bench.register_bench,
+    pose_bench.register_bench,
+    stage1_bench.register_bench,
+)
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -54,12 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
         "bench", help="run a benchmark: JSON out, table appended to docs/benchmarks.md"
     )
     bench_sub = bench.add_subparsers(dest="bench", required=True, parser_class=OneLineParser)
-    for name in COMMAND_MODULES:
-        module = importlib.import_module(name)
-        if hasattr(module, "register"):
-            module.register(sub)
-        if hasattr(module, "register_bench"):
-            module.register_bench(bench_sub)
+    for register in COMMANDS:
+        register(sub)
+    for register in BENCHMARKS:
+        register(bench_sub)
     return parser
 
 

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 def _open(
     name: str, data_dir: Path | None, read_points: bool
 ) -> AbstractContextManager[ReportSource]:
-    from .report_source import open_project_source
+    from server.report_source import open_project_source
 
     return open_project_source(name, data_dir, read_points)
 

@@ -21,16 +21,16 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from models.dataset import ScanSample
+from models.infer import resolve_device
+from models.tiling import TileParams
+from models.train import TrainParams
 from spherelabel.errors import ConfigError
 from spherelabel.schemas import ClassSchema
 from spherelabel.stacks import resolve
 
-from .dataset import ScanSample
 from .experiment import LogFn, evaluate_ensemble, member_list, quiet, train_ensemble
-from .infer import resolve_device
 from .simulate import CPU_MEMBERS
-from .tiling import TileParams
-from .train import TrainParams
 
 DEFAULT_STACKS: tuple[str, ...] = ("IRZ", "CAP", "N3", "PCA", "IRZ_N3", "IRZ_N3_CAP")
 
@@ -212,8 +212,9 @@ def write_outputs(results: dict[str, Any], out: Path) -> dict[str, Path]:
     """ablation.json, .md, .html and .png in ``out``; returns their paths."""
     import json
 
-    from spherelabel.bench.report import markdown_table
     from spherelabel.report import html, plots
+
+    from .bench.report import markdown_table
 
     out.mkdir(parents=True, exist_ok=True)
     headers, rows, ranked = table_rows(results)

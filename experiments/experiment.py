@@ -19,17 +19,16 @@ from typing import Any
 import numpy as np
 import torch
 
+from models.checkpoint import LoadedMember
+from models.dataset import ScanSample, sample_from_cube
+from models.infer import predict_sample
+from models.registry import get_member_spec
+from models.train import EpochReport, TrainParams, train_member
 from spherelabel import metrics
 from spherelabel.errors import ConfigError
 from spherelabel.progress import ProgressFn, no_progress
 from spherelabel.schemas import ClassSchema
 from spherelabel.uncertainty import EnsembleStats
-
-from .checkpoint import LoadedMember
-from .dataset import ScanSample, sample_from_cube
-from .infer import predict_sample
-from .registry import get_member_spec
-from .train import EpochReport, TrainParams, train_member
 
 LogFn = Callable[[str], None]
 

@@ -44,6 +44,11 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from models.checkpoint import load_checkpoint
+from models.dataset import ScanSample
+from models.infer import resolve_device
+from models.tiling import TileParams
+from models.train import ClassWeighting, TrainParams, train_member
 from spherelabel.errors import ConfigError
 from spherelabel.oracle import (
     STRATEGIES,
@@ -59,8 +64,6 @@ from spherelabel.scan import UNLABELLED
 from spherelabel.schemas import ClassSchema, load_schema
 from spherelabel.selection import top_classes
 
-from .checkpoint import load_checkpoint
-from .dataset import ScanSample
 from .experiment import (
     Ensemble,
     LogFn,
@@ -72,9 +75,6 @@ from .experiment import (
     synthetic_samples,
     train_ensemble,
 )
-from .infer import resolve_device
-from .tiling import TileParams
-from .train import ClassWeighting, TrainParams, train_member
 
 CPU_MEMBERS: tuple[str, ...] = ("unet_tiny", "segformer_mitb0", "deeplabv3p_mnv2")
 

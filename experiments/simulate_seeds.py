@@ -24,8 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from spherelabel.bench.report import markdown_table
-
+from .bench.report import markdown_table
 from .experiment import LogFn, quiet
 from .simulate import SimulateParams, run_simulation
 

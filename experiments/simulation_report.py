@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from spherelabel.bench.report import markdown_table
+from .bench.report import markdown_table
 
 
 def _v(value: Any) -> Any:

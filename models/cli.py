@@ -23,14 +23,6 @@ def register(subparsers: Any) -> None:
     _register_evaluate(subparsers)
 
 
-def register_bench(bench_subparsers: Any) -> None:
-    from .bench import register_bench as speed
-    from .bench_quality import register_bench as quality
-
-    speed(bench_subparsers)
-    quality(bench_subparsers)
-
-
 def _register_train(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "train",

@@ -186,7 +186,7 @@ def _clean(value: float) -> float | None:
 
 def report_table(report: dict[str, Any]) -> str:
     """Markdown tables: one row per scan plus the pooled row, then per-class IoU."""
-    from spherelabel.bench.report import markdown_table
+    from spherelabel.report.tables import markdown_table
 
     def fmt(v: Any) -> Any:
         return "–" if v is None else v

@@ -1,5 +1,6 @@
-"""CLI of the server: ``spherelabel serve``, ``spherelabel users …``, ``spherelabel db …`` and
-``spherelabel bench api``. FastAPI, uvicorn and SQLAlchemy are imported inside the handlers."""
+"""CLI of the server: ``spherelabel serve``, ``spherelabel users …``, ``spherelabel db …``,
+``spherelabel storage …`` and ``spherelabel viewer-folders``. FastAPI, uvicorn and SQLAlchemy
+are imported inside the handlers."""
 
 from __future__ import annotations
 
@@ -98,29 +99,6 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         "the viewer before anyone made the project); 0 = fail at once",
     )
     vf.set_defaults(func=_viewer_folders)
-
-
-def register_bench(bench_sub: argparse._SubParsersAction[Any]) -> None:
-    api = bench_sub.add_parser(
-        "api", help="concurrent simulated annotators against a real uvicorn (SQLite, PostgreSQL)"
-    )
-    api.add_argument("--json", dest="json_path", default=None, help="write results here")
-    api.add_argument("--seconds", type=float, default=60.0, help="load duration per database")
-    api.add_argument("--users", type=int, default=20, help="concurrent simulated annotators")
-    api.add_argument("--scans", type=int, default=5, help="scans they share (conflicts happen)")
-    api.add_argument("--server-workers", type=int, default=2, help="uvicorn worker processes")
-    api.add_argument(
-        "--think-ms", type=float, default=500.0, help="mean pause between actions (±50 %%)"
-    )
-    api.add_argument(
-        "--databases", default="sqlite,postgresql", help="comma list of sqlite, postgresql"
-    )
-    api.add_argument(
-        "--pg-url",
-        default="postgresql+psycopg://postgres@127.0.0.1:5432/test",
-        help="PostgreSQL server; a scratch database is created on it and dropped",
-    )
-    api.set_defaults(func=_bench_api)
 
 
 @contextmanager
@@ -315,18 +293,3 @@ def _db_current(args: argparse.Namespace) -> int:
     finally:
         db.dispose()
     return 0
-
-
-def _bench_api(args: argparse.Namespace) -> int:
-    from server.bench import run_api_benchmark
-
-    return run_api_benchmark(
-        seconds=args.seconds,
-        users=args.users,
-        scans=args.scans,
-        think_ms=args.think_ms,
-        databases=[d.strip() for d in args.databases.split(",") if d.strip()],
-        pg_url=args.pg_url,
-        json_path=args.json_path,
-        server_workers=args.server_workers,
-    )

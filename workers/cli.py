@@ -1,4 +1,4 @@
-"""``spherelabel worker`` (the job consumer) and ``spherelabel bench loop``.
+"""``spherelabel worker``: the job consumer.
 
 Huey, torch and the database layer are imported inside the handlers, so ``spherelabel --help``
 stays fast.
@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-from pathlib import Path
 from typing import Any
 
 from spherelabel.errors import ConfigError
@@ -37,34 +36,6 @@ def register(subparsers: Any) -> None:
     p.add_argument("--threads", type=int, metavar="N", help="torch CPU threads per slot")
     p.add_argument("-v", "--verbose", action="store_true", help="log every task")
     p.set_defaults(func=run)
-
-
-def register_bench(bench_subparsers: Any) -> None:
-    p = bench_subparsers.add_parser(
-        "loop",
-        help="the retrain loop end to end through the queue vs direct training",
-        description=(
-            "Corrected synthetic scans -> train job (members on a worker) -> new model version -> "
-            "refreshed predictions and review queue; wall time per phase, with the same training "
-            "called directly (models.train.train_member) in the same run as the baseline."
-        ),
-    )
-    p.add_argument("--json", type=Path, metavar="FILE", help="write results as JSON")
-    p.add_argument("--scans", type=int, default=10, help="corrected scans (default 10)")
-    p.add_argument("--step", type=float, default=0.25, help="grid step in degrees (default 0.25)")
-    p.add_argument("--members", default="unet_r18,deeplabv3p_mnv2,segformer_mitb0")
-    p.add_argument("--stack", default="IRZ", help="feature stack of the members (default IRZ)")
-    p.add_argument("--epochs", type=int, default=2)
-    p.add_argument(
-        "--concurrency",
-        type=int,
-        default=3,
-        help="worker slots (parallel jobs; default 3: every member at once, one thread each)",
-    )
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads per slot (default 1)")
-    p.add_argument("--work", type=Path, metavar="DIR", help="keep the data here (default: temp)")
-    p.add_argument("--no-docs", action="store_true", help="do not append to docs/benchmarks.md")
-    p.set_defaults(func=run_bench)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -109,9 +80,3 @@ def _check_cuda(device: str) -> None:
     )
     if subprocess.run([sys.executable, "-c", code], check=False).returncode != 0:
         raise ConfigError(f"device {device} is not available", hint="use --device cpu")
-
-
-def run_bench(args: argparse.Namespace) -> int:
-    from .bench import run_loop_bench
-
-    return run_loop_bench(args)

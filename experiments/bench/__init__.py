@@ -1,1 +1,1 @@
-"""bench."""
+"""Benchmarks: each measures the product against an anchor library in the same run."""

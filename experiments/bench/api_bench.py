@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from .bench_data import copy_previews, prepare
-from .bench_load import ClientLog, Record, run_clients, verify
+from .api_data import copy_previews, prepare
+from .api_load import ClientLog, Record, run_clients, verify
 
 GOALS = {"layer_png_p95_ms": 30.0, "label_save_p95_ms": 100.0}
 
@@ -109,7 +109,7 @@ def _one_database(
     pg_url: str,
     server_workers: int,
 ) -> dict[str, Any]:
-    from .settings import Settings
+    from server.settings import Settings
 
     work = Path(tempfile.mkdtemp(prefix=f"sl-bench-{kind}-"))
     pg_name = None
@@ -223,8 +223,9 @@ def run_api_benchmark(
     json_path: str | None,
     server_workers: int = 2,
 ) -> int:
-    from spherelabel.bench.report import markdown_table, write_results
     from spherelabel.errors import ConfigError
+
+    from .report import markdown_table, write_results
 
     unknown = set(databases) - {"sqlite", "postgresql"}
     if unknown:

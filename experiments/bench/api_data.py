@@ -42,19 +42,18 @@ def _synthetic_cube(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 def prepare(settings: Any, *, users: int, scans: int, seed: int = 0) -> dict[str, Any]:
     """Users with API tokens, a project, ready scans with artefacts, a prediction, a queue."""
+    from server.db import MemberRole, Project, ProjectMember, Role, Scan, ScanStatus
+    from server.db.migrate import upgrade
+    from server.db.session import Database
+    from server.schemas.review import NewItem
+    from server.services import artefacts as artefacts_service
+    from server.services import models as models_service
+    from server.services import predictions as predictions_service
+    from server.services import review as review_service
+    from server.services import users as users_service
+    from server.storage import Storage
     from spherelabel.render import render_map, render_stack
     from spherelabel.schemas import load_schema
-
-    from .db import MemberRole, Project, ProjectMember, Role, Scan, ScanStatus
-    from .db.migrate import upgrade
-    from .db.session import Database
-    from .schemas.review import NewItem
-    from .services import artefacts as artefacts_service
-    from .services import models as models_service
-    from .services import predictions as predictions_service
-    from .services import review as review_service
-    from .services import users as users_service
-    from .storage import Storage
 
     rng = np.random.default_rng(seed)
     db = Database.from_settings(settings)
@@ -166,9 +165,9 @@ def copy_previews(settings: Any, scan_id: int, target: Path) -> None:
     """The scan's layer PNGs (previews and rendered cache files) for the anchor server."""
     for path in (settings.data_dir / "cache").glob("*.png"):
         (target / path.name).write_bytes(path.read_bytes())
-    from .db import Artefact
-    from .db.session import Database
-    from .storage import Storage
+    from server.db import Artefact
+    from server.db.session import Database
+    from server.storage import Storage
 
     db = Database.from_settings(settings)
     storage = Storage(settings.data_dir)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .bench_data import GRID, png_bytes
+from .api_data import GRID, png_bytes
 
 LAYERS = ["IRZ", "N3", "CAP", "intensity", "mutual_info", "pseudo_label"]
 

@@ -20,7 +20,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from .registry import PAPER_ENSEMBLE, get_member_spec, parse_member_list
+from models.registry import PAPER_ENSEMBLE, get_member_spec, parse_member_list
 
 
 def register_bench(bench_subparsers: Any) -> None:
@@ -96,12 +96,11 @@ def _plain_smp(name: str, in_channels: int, classes: int) -> Any:
 def _members(names: list[str], channels: list[str], classes: int, device: Any) -> list[Any]:
     import torch
 
+    from models.checkpoint import CheckpointMeta, LoadedMember
+    from models.infer import prepare_model
+    from models.inputs import InputSpec
+    from models.members import MemberConfig, build_member
     from spherelabel.schemas import ClassDef, ClassSchema
-
-    from .checkpoint import CheckpointMeta, LoadedMember
-    from .infer import prepare_model
-    from .inputs import InputSpec
-    from .members import MemberConfig, build_member
 
     schema = ClassSchema(
         name="bench",
@@ -123,9 +122,9 @@ def _inference(names: list[str], c: int, args: argparse.Namespace, device: Any) 
     import numpy as np
     import torch
 
-    from .dataset import ScanSample
-    from .infer import member_logits, predict_sample
-    from .tiling import TileParams, cut_tiles, plan_tiles
+    from models.dataset import ScanSample
+    from models.infer import member_logits, predict_sample
+    from models.tiling import TileParams, cut_tiles, plan_tiles
 
     rng = np.random.default_rng(0)
     h, w = args.height, args.width
@@ -189,10 +188,10 @@ def _train_steps(names: list[str], args: argparse.Namespace, device: Any) -> dic
     """One Adam step on one scan's tiles (5 × 544 × 352), ours (Dice + CE, weights) vs plain CE."""
     import torch
 
-    from .infer import autocast
-    from .losses import dice_ce_loss
-    from .members import MemberConfig, build_member
-    from .tiling import TileParams, plan_tiles
+    from models.infer import autocast
+    from models.losses import dice_ce_loss
+    from models.members import MemberConfig, build_member
+    from models.tiling import TileParams, plan_tiles
 
     layout = plan_tiles(args.height, args.width, TileParams())
     n, th, tw = layout.n_tiles, layout.tile_h, layout.tile_w
@@ -241,9 +240,9 @@ def _mib(value: float | None) -> str:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from spherelabel.bench.report import markdown_table, write_results
+    from models.infer import resolve_device
 
-    from .infer import resolve_device
+    from .report import markdown_table, write_results
 
     names = parse_member_list(args.members)
     torch.set_num_threads(args.threads)

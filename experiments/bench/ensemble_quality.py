@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .registry import DEMO_ENSEMBLE, parse_member_list
+from models.registry import DEMO_ENSEMBLE, parse_member_list
 
 if TYPE_CHECKING:
     import numpy as np
@@ -69,11 +69,10 @@ def register_bench(bench_subparsers: Any) -> None:
 
 def project_scan(scan: Any, grid: Any, stack: str, feature_params: Any) -> Any:
     """A ScanSample of ``scan`` on ``grid``: the core pipeline in memory (no files)."""
+    from models.dataset import sample_from_cube
     from spherelabel.features import compute_features
     from spherelabel.maps import build_cube, label_mask
     from spherelabel.projection import project
-
-    from .dataset import sample_from_cube
 
     xyz = scan.scanner_xyz()
     projection = project(xyz, grid)
@@ -142,9 +141,8 @@ def _train_one(
     wall-clock ``deadline`` (time.time()), its best checkpoint written to ``out``."""
     import torch
 
+    from models.train import TrainParams, train_member
     from spherelabel.schemas import load_schema
-
-    from .train import TrainParams, train_member
 
     torch.set_num_threads(threads)
     t0 = time.perf_counter()
@@ -192,7 +190,7 @@ def _train_members(
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
 
-    from .checkpoint import load_checkpoint
+    from models.checkpoint import load_checkpoint
 
     names = parse_member_list(args.members)
     params = {
@@ -246,7 +244,7 @@ def _experiment(
     import numpy as np
     import torch
 
-    from .infer import predict_sample
+    from models.infer import predict_sample
 
     names = parse_member_list(args.members)
     members, timing, train_wall = _train_members(
@@ -277,12 +275,11 @@ def _experiment(
 
 
 def _synthetic(args: argparse.Namespace) -> dict[str, Any]:
+    from models.tiling import TileParams
     from spherelabel.features import FeatureParams
     from spherelabel.projection import GridParams
     from spherelabel.schemas import load_schema
     from spherelabel.synthetic import SynthParams, generate_scan
-
-    from .tiling import TileParams
 
     n_train, n_val, n_test = (int(v) for v in args.scans.split(","))
     grid = GridParams.parse({"step_v_deg": args.step, "step_h_deg": args.step}, source="--step")
@@ -318,13 +315,12 @@ def _synthetic(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _kitti(args: argparse.Namespace) -> dict[str, Any]:
+    from models.tiling import TileParams
     from spherelabel.errors import SphereLabelError
     from spherelabel.features import FeatureParams
     from spherelabel.io import read_scan
     from spherelabel.projection import GridParams
     from spherelabel.schemas import load_schema
-
-    from .tiling import TileParams
 
     files = [args.kitti_dir / f"00000{i}.bin" for i in (0, 1)]
     missing = [str(f) for f in files if not f.is_file() or not f.with_suffix(".label").is_file()]
@@ -395,8 +391,9 @@ def _before(previous: dict[str, Any] | None) -> str:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from spherelabel.bench.report import markdown_table, write_results
     from spherelabel.errors import ConfigError
+
+    from .report import markdown_table, write_results
 
     torch.set_num_threads(args.threads)
     wanted = {d.strip() for d in args.dataset.split(",") if d.strip()}

@@ -1,6 +1,6 @@
 """``spherelabel bench features``: the whole of Stage 1 against pgeof, open3d and jakteristics.
 
-Each measurement runs in a fresh subprocess (spherelabel.bench.features_tasks) so that its peak
+Each measurement runs in a fresh subprocess (experiments.bench.features_tasks) so that its peak
 memory is its own. The parent prepares the points as .npz files in a scratch folder.
 
 Cases: the real 1 M-point Riegl scan and a 0.8 M-point synthetic scan (``generate_scan``);
@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from ..scan import Scan
+from spherelabel.scan import Scan
+
 from .features_tasks import MAX_NN, RADIUS, run_task
 from .report import markdown_table, write_results
 
@@ -53,8 +54,8 @@ def _azimuth_crop(xyz: np.ndarray, n: int) -> np.ndarray:
 
 def prepare(workdir: Path, *, input_file: str | None, points: int | None, scaling: bool) -> dict:
     """Write the cases' .npz files; returns {name: path} (``main`` cases and ``scaling`` ones)."""
-    from ..io import read_scan
-    from ..synthetic import generate_scan
+    from spherelabel.io import read_scan
+    from spherelabel.synthetic import generate_scan
 
     workdir.mkdir(parents=True, exist_ok=True)
     sources: list[tuple[str, Scan]] = []
@@ -95,7 +96,7 @@ def prepare(workdir: Path, *, input_file: str | None, points: int | None, scalin
 
 def _grid_for(xyz: np.ndarray) -> dict[str, Any]:
     """A zenith range covering the scan (the default 45–180° cuts scans that look higher)."""
-    from ..projection import angles
+    from spherelabel.projection import angles
 
     theta, _ = angles(xyz)
     lo = float(np.floor(np.degrees(np.nanmin(theta)) / 5) * 5)

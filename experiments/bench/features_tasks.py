@@ -1,6 +1,6 @@
 """Workers of ``spherelabel bench features``, each run in a fresh interpreter.
 
-``python -m spherelabel.bench.features_tasks SPEC_JSON`` loads the points of SPEC's .npz, runs
+``python -m experiments.bench.features_tasks SPEC_JSON`` loads the points of SPEC's .npz, runs
 one task (Stage 1, an anchor library, or the accuracy check) ``repeat`` times and prints one JSON
 line: median wall and CPU times, and the peak resident memory (VmHWM: every numpy/numba/C
 allocation, not only Python's) before and after the timed runs.
@@ -48,10 +48,10 @@ def _timed(fn: Callable[..., dict[str, float]], *args: Any) -> dict[str, float]:
 
 
 def _stage1(xyz: np.ndarray, intensity: np.ndarray, grid_kw: dict[str, Any]) -> dict[str, float]:
-    from ..features import FeatureParams, compute_features
-    from ..maps import MapParams, build_cube
-    from ..projection import GridParams, project
-    from ..scan import Scan
+    from spherelabel.features import FeatureParams, compute_features
+    from spherelabel.maps import MapParams, build_cube
+    from spherelabel.projection import GridParams, project
+    from spherelabel.scan import Scan
 
     scan = Scan(xyz=xyz, intensity=intensity)
     t0 = time.perf_counter()
@@ -149,7 +149,7 @@ def _accuracy(xyz: np.ndarray, n_sample: int = 20_000) -> dict[str, Any]:
     import open3d as o3d
     import pgeof
 
-    from ..features import FeatureParams, compute_features
+    from spherelabel.features import FeatureParams, compute_features
 
     sample = np.sort(
         np.random.default_rng(0).choice(len(xyz), min(n_sample, len(xyz)), replace=False)
@@ -227,7 +227,7 @@ def run_task(
     ``blas_threads`` sets OPENBLAS_NUM_THREADS for it (numpy's matrix products; numba's own
     threads are unaffected).
     """
-    cmd = [sys.executable, "-m", "spherelabel.bench.features_tasks", json.dumps(spec)]
+    cmd = [sys.executable, "-m", "experiments.bench.features_tasks", json.dumps(spec)]
     env = dict(os.environ)
     if blas_threads:
         env["OPENBLAS_NUM_THREADS"] = str(blas_threads)

@@ -19,10 +19,11 @@ import laspy
 import numpy as np
 from plyfile import PlyData, PlyElement
 
-from ..errors import ConfigError, ScanReadError
-from ..io import read_scan, write_scan
-from ..scan import Scan
-from ..schemas import load_schema
+from spherelabel.errors import ConfigError, ScanReadError
+from spherelabel.io import read_scan, write_scan
+from spherelabel.scan import Scan
+from spherelabel.schemas import load_schema
+
 from .report import markdown_table, timeit, write_results
 
 GOAL_READ_RATIO = 1.2
@@ -35,7 +36,7 @@ SYNTH_STEPS_DEG = (5.0, 2.5, 1.5, 1.0, 0.5, 0.25, 0.2, 0.125)
 def synthetic_scan(n: int) -> Scan:
     """``n`` points of a synthetic mangrove scan (spherelabel.synthetic), on the coarsest beam
     grid that gives enough returns, thinned evenly to exactly ``n``."""
-    from ..synthetic import SynthParams, generate_scan
+    from spherelabel.synthetic import SynthParams, generate_scan
 
     for step in SYNTH_STEPS_DEG:
         if 360 * 135 / step**2 < n:

@@ -34,8 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from spherelabel.bench.report import markdown_table, write_results
 from spherelabel.errors import ConfigError
+
+from .report import markdown_table, write_results
 
 SECTORS = 8
 
@@ -67,8 +68,7 @@ def _setup(ctx: Any, root: Path, args: argparse.Namespace, names: list[str]) -> 
     from spherelabel.io import write_scan
     from spherelabel.scan import UNLABELLED
     from spherelabel.synthetic import SynthParams, generate_scan
-
-    from .ingest import run_ingest
+    from workers.ingest import run_ingest
 
     t0 = time.perf_counter()
     params = SynthParams(step_v_deg=args.step, step_h_deg=args.step)
@@ -152,8 +152,7 @@ def _first_version(ctx: Any, project_id: int, names: list[str], args: argparse.N
     from server.db import Project, Scan
     from server.services import models as models_service
     from server.services import projects as projects_service
-
-    from .samples import labelled_sample
+    from workers.samples import labelled_sample
 
     with ctx.db.session_factory() as session:
         project = session.get(Project, project_id)
@@ -204,7 +203,7 @@ def _start_worker(
         [
             sys.executable,
             "-m",
-            "spherelabel.cli.main",
+            "app.main",
             "worker",
             "--concurrency",
             str(concurrency),
@@ -251,8 +250,7 @@ def _wait(ctx: Any, job_id: int, timeout_s: float = 3600) -> Any:
 
 def _phases(ctx: Any, parent: Any) -> tuple[dict[str, float], list[Any], list[Any]]:
     from server.db import Job
-
-    from .training import child_ids
+    from workers.training import child_ids
 
     with ctx.db.session_factory() as session:
         members = [session.get(Job, i) for i in child_ids(parent)]
@@ -285,9 +283,8 @@ def _baseline(ctx: Any, parent: Any, args: argparse.Namespace) -> dict[str, floa
     from models.train import train_member
     from server.db import Project, Scan
     from server.services import projects as projects_service
-
-    from .samples import labelled_sample
-    from .training import member_params
+    from workers.samples import labelled_sample
+    from workers.training import member_params
 
     plan = parent.result["plan"]
     with ctx.db.session_factory() as session:
@@ -334,10 +331,9 @@ def run_loop_bench(args: argparse.Namespace) -> int:
     from server.db.migrate import upgrade
     from server.schemas.jobs import TrainPayload
     from server.services import jobs as jobs_service
-
-    from .config import WorkerConfig
-    from .context import WorkerContext
-    from .queue import enqueue_job
+    from workers.config import WorkerConfig
+    from workers.context import WorkerContext
+    from workers.queue import enqueue_job
 
     names = parse_member_list(args.members)
     torch.set_num_threads(args.threads)

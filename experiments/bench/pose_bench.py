@@ -21,11 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..io import read_scan
-from ..projection import GridParams, project
-from ..scan import Scan
-from ..scanner_pose import check_position, estimate_scanner_position
+from spherelabel.errors import ConfigError
+from spherelabel.io import read_scan
+from spherelabel.projection import GridParams, project
+from spherelabel.scan import Scan
+from spherelabel.scanner_pose import check_position, estimate_scanner_position
+
 from .report import markdown_table, timeit, write_results
 
 GOAL_S = 0.5
@@ -84,7 +85,7 @@ def _anchors(scan: Scan, truth: np.ndarray, repeat: int) -> dict[str, float]:
 
 
 def _synthetic_cases() -> dict[str, dict[str, Any]]:
-    from ..synthetic import generate_plot, generate_scan
+    from spherelabel.synthetic import generate_plot, generate_scan
 
     cases: dict[str, dict[str, Any]] = {}
     for preset in ("mangrove", "forest", "urban"):

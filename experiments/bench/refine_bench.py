@@ -24,12 +24,13 @@ from typing import Any
 
 import numpy as np
 
-from ..backproject import back_project, back_project_naive
-from ..features import FeatureParams, compute_features
-from ..maps import label_mask
-from ..projection import GridParams, project
-from ..refine import RefineParams, point_features, refine, rf_relabel
-from ..scan import UNLABELLED
+from spherelabel.backproject import back_project, back_project_naive
+from spherelabel.features import FeatureParams, compute_features
+from spherelabel.maps import label_mask
+from spherelabel.projection import GridParams, project
+from spherelabel.refine import RefineParams, point_features, refine, rf_relabel
+from spherelabel.scan import UNLABELLED
+
 from .report import markdown_table, write_results
 
 
@@ -136,7 +137,7 @@ def run(
     """Run the benchmark, write JSON + the docs/benchmarks.md section, return the results."""
     import os
 
-    from ..synthetic import SynthParams, generate_scan
+    from spherelabel.synthetic import SynthParams, generate_scan
 
     load_before = os.getloadavg()[0]
 

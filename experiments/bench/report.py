@@ -11,10 +11,12 @@ import os
 import platform
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
+
+from spherelabel.report.tables import markdown_table as markdown_table
 
 BENCH_DOC = Path("docs/benchmarks.md")
 
@@ -44,17 +46,6 @@ def timeit(fn: Callable[[], object], *, repeat: int = 3) -> tuple[float, list[fl
         fn()
         runs.append(time.perf_counter() - t0)
     return statistics.median(runs), runs
-
-
-def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    def cell(v: object) -> str:
-        if isinstance(v, float):
-            return f"{v:.3g}" if abs(v) < 1000 else f"{v:,.0f}"
-        return str(v)
-
-    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def write_results(

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from ..synthetic import PRESETS, SynthParams, generate_scan
+from spherelabel.synthetic import PRESETS, SynthParams, generate_scan
+
 from .report import markdown_table, timeit, write_results
 
 

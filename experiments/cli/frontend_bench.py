@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ..errors import ConfigError
+from spherelabel.errors import ConfigError
 
 
 def register_bench(bench_subparsers: Any) -> None:

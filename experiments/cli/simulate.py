@@ -243,27 +243,26 @@ def _validated(model: Any, **values: Any) -> Any:
 
 
 def _labelled(args: argparse.Namespace) -> tuple[list[Any], Any]:
+    from models.dataset import load_samples
     from spherelabel.schemas import scans_schema
-
-    from .dataset import load_samples
 
     samples = load_samples(args.data, require_labels=True)
     return samples, scans_schema([s.manifest for s in samples], args.schema)
 
 
 def run_simulate(args: argparse.Namespace) -> int:
+    from models.tiling import TileParams
     from spherelabel.oracle import OracleParams
     from spherelabel.review import ReviewParams
 
-    from .simulate import SimulateParams, run_simulation
-    from .simulation_report import (
+    from ..simulate import SimulateParams, run_simulation
+    from ..simulation_report import (
         curve_table,
         efficiency_table,
         summary_table,
         verdict,
         write_outputs,
     )
-    from .tiling import TileParams
 
     _setup(args)
     review = _validated(ReviewParams, min_area=args.min_area, top_fraction=args.top_fraction)
@@ -336,7 +335,7 @@ def _strategies(given: list[list[str]] | None) -> list[str]:
 def _simulate_seeds(
     args: argparse.Namespace, params: Any, pool: Any, test: Any, schema: Any
 ) -> int:
-    from .simulate_seeds import round_table, run_seeds, summary_table, write_seeds
+    from ..simulate_seeds import round_table, run_seeds, summary_table, write_seeds
 
     agg = run_seeds(
         params,
@@ -357,11 +356,11 @@ def _simulate_seeds(
 
 
 def run_ablate(args: argparse.Namespace) -> int:
+    from models.tiling import TileParams
     from spherelabel.schemas import load_schema
 
-    from .ablate import AblateParams, run_ablation, write_outputs
-    from .experiment import synthetic_samples
-    from .tiling import TileParams
+    from ..ablate import AblateParams, run_ablation, write_outputs
+    from ..experiment import synthetic_samples
 
     _setup(args)
     params = _validated(
@@ -412,7 +411,7 @@ def _bench_doc(
     """Append ``table`` to docs/benchmarks.md with the figures copied into docs/img."""
     import shutil
 
-    from spherelabel.bench.report import BENCH_DOC, write_results
+    from ..bench.report import BENCH_DOC, write_results
 
     img_dir = BENCH_DOC.parent / "img"
     img_dir.mkdir(parents=True, exist_ok=True)

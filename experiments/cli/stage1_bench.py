@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError
+from spherelabel.errors import ConfigError
 
 
 def register_bench(bench: Any) -> None:

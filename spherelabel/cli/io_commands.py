@@ -1,4 +1,4 @@
-"""``spherelabel info`` (what a scan file holds) and ``spherelabel bench io`` (reader speed)."""
+"""``spherelabel info``: what a scan file holds."""
 
 from __future__ import annotations
 
@@ -9,8 +9,6 @@ from pathlib import Path
 from typing import Any
 
 from .scan_options import add_grid_options, add_read_options, grid_for, read_resolved
-
-DEFAULT_LAZ = Path("../shared/data/tls/rtls_riegl_vz400i_single_scan.laz")
 
 
 def register(subparsers: Any) -> None:
@@ -33,26 +31,6 @@ def register(subparsers: Any) -> None:
     add_grid_options(p)
     p.add_argument("--json", action="store_true", help="print machine-readable JSON instead")
     p.set_defaults(func=run_info)
-
-
-def register_bench(bench_subparsers: Any) -> None:
-    p = bench_subparsers.add_parser(
-        "io",
-        help="read/write time of spherelabel.io vs bare laspy/plyfile",
-        description=(
-            "Times spherelabel.io against laspy.read and plyfile.PlyData.read (+ building the same "
-            "numpy arrays) on a real LAZ scan and a synthetic binary PLY; medians and ratios."
-        ),
-    )
-    p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON here")
-    p.add_argument(
-        "--laz", type=Path, default=DEFAULT_LAZ, help=f"LAZ scan (default {DEFAULT_LAZ})"
-    )
-    p.add_argument(
-        "--ply-points", type=int, default=800_000, metavar="N", help="synthetic PLY size"
-    )
-    p.add_argument("--repeat", type=int, default=5, metavar="K", help="runs per case (median)")
-    p.set_defaults(func=run_bench)
 
 
 def _fmt_stats(stats: dict[str, float], unit: str) -> str:
@@ -153,14 +131,4 @@ def run_info(args: argparse.Namespace) -> int:
     print(f"file {args.file} (format {fmt}, {size / 2**20:.1f} MiB, {len(scans)} scan(s))")
     for i, info in enumerate(infos):
         print(format_info(info, i, len(infos)))
-    return 0
-
-
-def run_bench(args: argparse.Namespace) -> int:
-    from ..bench.io_bench import run_io_bench
-
-    table = run_io_bench(
-        laz=args.laz, ply_points=args.ply_points, repeat=args.repeat, json_path=args.json
-    )
-    print(table)
     return 0

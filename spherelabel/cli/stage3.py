@@ -1,4 +1,4 @@
-"""``spherelabel viewer``, ``spherelabel export`` and ``spherelabel bench refine`` (Stage 3)."""
+"""``spherelabel viewer`` and ``spherelabel export`` (Stage 3)."""
 
 from __future__ import annotations
 
@@ -144,22 +144,3 @@ def _focus_link(app: Any, args: argparse.Namespace) -> Any:
     linked = sorted(set(ids) & set(app.source.scans()))
     print(f"linked to {args.server}: {len(linked)} scan(s) of project {args.project}")
     return FocusLink(app, args.server, token, {n: ids[n] for n in linked}).start()
-
-
-def register_bench(bench_subparsers: Any) -> None:
-    b = bench_subparsers.add_parser(
-        "refine",
-        help="Stage 3: back-projection, kNN vote, Random Forest, viewer load (synthetic scan)",
-    )
-    b.add_argument("--json", type=Path, metavar="OUT", help="write results as JSON")
-    b.add_argument("--points", type=int, default=800_000, help="target points of the scan")
-    b.add_argument("--viewer-points", type=int, default=1_000_000, help="cloud size for the viewer")
-    b.add_argument("--seed", type=int, default=0)
-    b.set_defaults(func=run_bench)
-
-
-def run_bench(args: argparse.Namespace) -> int:
-    from ..bench.refine_bench import run
-
-    run(json_path=args.json, points=args.points, viewer_points=args.viewer_points, seed=args.seed)
-    return 0

@@ -1,4 +1,4 @@
-"""``spherelabel synth`` (write synthetic labelled TLS scans) and ``spherelabel bench synth``."""
+"""``spherelabel synth``: write synthetic labelled TLS scans."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ MANIFEST = "synth.json"
 """Written next to the scans: preset, scanner parameters, seeds and point counts."""
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
@@ -50,7 +50,7 @@ def register(subparsers: Any) -> None:
         ),
     )
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument("--scans", type=_positive_int, default=1, metavar="N", help="scans (default 1)")
+    p.add_argument("--scans", type=positive_int, default=1, metavar="N", help="scans (default 1)")
     p.add_argument("--seed", type=_seed, default=0, metavar="S", help="first seed (scan i: S+i)")
     p.add_argument("--preset", choices=PRESET_NAMES, default="mangrove", help="scene (mangrove)")
     p.add_argument(
@@ -75,21 +75,6 @@ def register(subparsers: Any) -> None:
         help="world position of the scanner, e.g. 500000 4000000 10 (georeferenced)",
     )
     p.set_defaults(func=run_synth)
-
-
-def register_bench(bench_subparsers: Any) -> None:
-    p = bench_subparsers.add_parser(
-        "synth",
-        help="time per synthetic scan per preset vs a plain numpy ray–plane cast",
-        description=(
-            "Generates one scan per preset --repeat times (median) and times a plain numpy "
-            "ray–plane intersection of the same beams as the anchor; reports points per scan "
-            "and the ratio."
-        ),
-    )
-    p.add_argument("--json", type=Path, metavar="FILE", help="write the results as JSON here")
-    p.add_argument("--repeat", type=_positive_int, default=3, metavar="K", help="runs (median)")
-    p.set_defaults(func=run_bench)
 
 
 def _params(args: argparse.Namespace) -> Any:
@@ -129,11 +114,4 @@ def run_synth(args: argparse.Namespace) -> int:
         print(f"{path}  {len(scan):,} points  schema {scan.schema}")
     manifest = {"preset": args.preset, "schema": scan.schema, "params": params.model_dump()}
     (out / MANIFEST).write_text(json.dumps({**manifest, "scans": written}, indent=2) + "\n")
-    return 0
-
-
-def run_bench(args: argparse.Namespace) -> int:
-    from ..bench.synth_bench import run
-
-    print(run(json_path=args.json, repeat=args.repeat))
     return 0

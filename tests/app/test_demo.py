@@ -35,7 +35,7 @@ def _free_port() -> int:
 
 def _demo(root: Path) -> dict:
     argv = [
-        sys.executable, "-m", "spherelabel.cli.main", "demo", "--dir", str(root),
+        sys.executable, "-m", "app.main", "demo", "--dir", str(root),
         "--scans", "2", "--step", "1.0", "--epochs", "1", "--members", "unet_tiny,unet_tiny",
         "--no-real", "--no-serve", "--port", str(_free_port()),
         "--viewer-port", str(_free_port()),

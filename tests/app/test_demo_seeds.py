@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.demo_seeds import seed_mask, seeded_pixels
 from spherelabel.scan import UNLABELLED
-from workers.demo_seeds import seed_mask, seeded_pixels
 
 
 def _truth() -> tuple[np.ndarray, np.ndarray]:

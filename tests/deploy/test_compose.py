@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from app.main import build_parser
 from server.settings import Settings
-from spherelabel.cli.main import build_parser
 from workers.config import WorkerConfig
 
 REPO = Path(__file__).resolve().parents[2]

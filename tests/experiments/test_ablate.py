@@ -8,11 +8,10 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from models.ablate import split_scans, table_rows, write_outputs
-from spherelabel.cli.main import main
+from app.main import main
+from experiments.ablate import split_scans, table_rows, write_outputs
 from spherelabel.errors import ConfigError
-
-from .conftest import toy_scan
+from tests.models.conftest import toy_scan
 
 
 @pytest.mark.slow
@@ -109,7 +108,7 @@ def test_split_is_by_whole_scans() -> None:
 
 
 def test_missing_channels_fail_before_training(tmp_path: Path) -> None:
-    from models.ablate import AblateParams, run_ablation
+    from experiments.ablate import AblateParams, run_ablation
     from spherelabel.schemas import load_schema
 
     samples = [toy_scan(str(i), i, h=8, w=16) for i in range(2)]  # IRZ, N3, CAP only

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from server.bench import run_api_benchmark
-from server.bench_load import run_clients
+from experiments.bench.api_bench import run_api_benchmark
+from experiments.bench.api_load import run_clients
 from spherelabel.errors import ConfigError
 
 

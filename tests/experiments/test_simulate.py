@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from models.simulate import SimulateParams, compare, pixels_to_reach
-from spherelabel.cli.main import main
+from app.main import main
+from experiments.simulate import SimulateParams, compare, pixels_to_reach
 
 TINY = [
     "--step",
@@ -130,7 +130,7 @@ def test_bad_settings_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 
 
 def test_verdict_is_a_tie_inside_the_spread() -> None:
-    from models.simulate_seeds import verdict_word
+    from experiments.simulate_seeds import verdict_word
 
     assert verdict_word(0.03, 0.04) == "tie"
     assert verdict_word(-0.03, 0.04) == "tie"

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from spherelabel.bench.frontend_bench import launch_chromium
+from experiments.bench.frontend_bench import launch_chromium
 
 _state: dict[str, Any] = {"users": 0, "playwright": None, "manager": None, "browser": None}
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from spherelabel.bench.frontend_bench import static_server
+from experiments.bench.frontend_bench import static_server
 
 from . import browser
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spherelabel.cli.main import main
+from app.main import main
 from spherelabel.render import read_png
 
 

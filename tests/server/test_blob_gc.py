@@ -123,7 +123,7 @@ def _gc(data_dir: Path, *args: str) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "SPHERELABEL_DATA_DIR": str(data_dir)}
     env.pop("SPHERELABEL_DATABASE_URL", None)
     return subprocess.run(
-        [sys.executable, "-m", "spherelabel.cli.main", "storage", "gc", *args],
+        [sys.executable, "-m", "app.main", "storage", "gc", *args],
         capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL,
     )  # fmt: skip
 

@@ -12,6 +12,7 @@ import pytest
 import sqlalchemy as sa
 from PIL import Image
 
+from app.main import main
 from server.db import Job, JobType, LabelSource, Role, Scan
 from server.db.migrate import upgrade
 from server.db.session import Database
@@ -26,7 +27,6 @@ from server.services import scans as scans_service
 from server.services import users as users_service
 from server.settings import Settings
 from server.storage import Storage
-from spherelabel.cli.main import main
 from workers.ingest import run_ingest
 
 from .conftest import TEST_FEATURES, TEST_GRID, TEST_STACKS, toy_scan

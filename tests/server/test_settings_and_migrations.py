@@ -206,7 +206,7 @@ def run_cli(*args: str, data: Path) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "SPHERELABEL_DATA_DIR": str(data)}
     env.pop("SPHERELABEL_DATABASE_URL", None)
     return subprocess.run(
-        [sys.executable, "-m", "spherelabel.cli.main", *args],
+        [sys.executable, "-m", "app.main", *args],
         capture_output=True,
         text=True,
         env=env,

@@ -83,7 +83,7 @@ def rows_of(database: Database, project_id: object) -> tuple[int, int]:
 
 def cli_reason(folder: Path, name: str, capsys: pytest.CaptureFixture[str]) -> str:
     """What ``spherelabel info NAME`` says, run in the file's folder (the reason after 'error:')."""
-    from spherelabel.cli.main import main
+    from app.main import main
 
     capsys.readouterr()
     with contextlib.chdir(folder):

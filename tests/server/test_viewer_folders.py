@@ -49,7 +49,7 @@ def test_cli_without_a_database_exits_2(tmp_path: Path) -> None:
     env = {**os.environ, "SPHERELABEL_DATA_DIR": str(tmp_path)}
     env.pop("SPHERELABEL_DATABASE_URL", None)
     r = subprocess.run(
-        [sys.executable, "-m", "spherelabel.cli.main", "viewer-folders", "--project", "x",
+        [sys.executable, "-m", "app.main", "viewer-folders", "--project", "x",
          "--out", str(tmp_path / "v")],
         capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL,
     )  # fmt: skip
@@ -67,7 +67,7 @@ def test_cli_waits_for_the_project_to_be_created(tmp_path: Path) -> None:
     env = {**os.environ, "SPHERELABEL_DATA_DIR": str(tmp_path / "data")}
     env.pop("SPHERELABEL_DATABASE_URL", None)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "spherelabel.cli.main", "viewer-folders", "--project", "later",
+        [sys.executable, "-m", "app.main", "viewer-folders", "--project", "later",
          "--out", str(tmp_path / "v"), "--wait-s", "120"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         stdin=subprocess.DEVNULL,

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spherelabel.cli.main import main
+from app.main import main
 from spherelabel.io import write_scan
 from spherelabel.scan import Scan
 

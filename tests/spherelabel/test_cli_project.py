@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spherelabel.cli.main import main
+from app.main import main
 from spherelabel.errors import ScanReadError
 from spherelabel.io import read_scan, write_scan
 from spherelabel.maps import label_mask

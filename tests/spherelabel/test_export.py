@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spherelabel.cli.main import main
+from app.main import main
 from spherelabel.export import current_mask, export_projected, open_cloud, projected_folders
 from spherelabel.io import read_scan, write_scan
 from spherelabel.refine import RefineParams, reproject

@@ -22,5 +22,5 @@ def test_core_imports_no_web_db_queue_or_torch() -> None:
 
 
 def test_cli_parser_builds_without_torch_or_fastapi() -> None:
-    mods = _modules_after("from spherelabel.cli.main import build_parser; build_parser()")
+    mods = _modules_after("from app.main import build_parser; build_parser()")
     assert "torch" not in mods and "fastapi" not in mods

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spherelabel.cli.main import main
+from app.main import main
 from spherelabel.errors import (
     FileTooLargeError,
     LabelError,
@@ -159,7 +159,7 @@ def test_console_script_exit_code(tmp_path: Path) -> None:
     path = tmp_path / "garbage.laz"
     path.write_bytes(b"garbage" * 100)
     done = subprocess.run(
-        [sys.executable, "-m", "spherelabel.cli.main", "info", str(path)],
+        [sys.executable, "-m", "app.main", "info", str(path)],
         capture_output=True,
         text=True,
         check=False,

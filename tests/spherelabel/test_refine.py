@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from experiments.bench.refine_bench import noisy_mask
 from spherelabel.backproject import back_project, back_project_naive
-from spherelabel.bench.refine_bench import noisy_mask
 from spherelabel.maps import label_mask
 from spherelabel.projection import GridParams, Projection, project
 from spherelabel.refine import (

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from spherelabel.cli.main import main
+from app.main import main
 from spherelabel.cli.project import project_one
 from spherelabel.errors import ConfigError
 from spherelabel.features import FeatureParams

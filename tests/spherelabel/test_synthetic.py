@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spherelabel.cli.main import main
+from app.main import main
 from spherelabel.errors import ConfigError
 from spherelabel.io import read_scan
 from spherelabel.projection import GridParams, angles, project
@@ -236,7 +236,7 @@ def test_cli_bad_step_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
 
 
 def test_anchor_plane_cast_matches_beam_count() -> None:
-    from spherelabel.bench.synth_bench import plane_cast
+    from experiments.bench.synth_bench import plane_cast
 
     pts = plane_cast(COARSE, 1.5)
     assert 0 < len(pts) < beam_count(COARSE)

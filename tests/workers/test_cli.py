@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from spherelabel.cli.main import main
+from app.main import main
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_worker_and_bench_loop_have_help(capsys: pytest.CaptureFixture[str]) -> None:
@@ -24,8 +26,8 @@ def test_bad_worker_settings_exit_2_with_one_line(tmp_path: Path) -> None:
     env = {"SPHERELABEL_DATA_DIR": str(tmp_path), "SPHERELABEL_QUEUE_URL": "amqp://nowhere/"}
     for argv, env_extra in ((["--concurrency", "0"], {}), ([], env)):
         proc = subprocess.run(
-            [sys.executable, "-m", "spherelabel.cli.main", "worker", *argv],
-            env={"PATH": "/usr/bin:/bin", **env_extra},
+            [sys.executable, "-m", "app.main", "worker", *argv],
+            env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT), **env_extra},
             cwd=tmp_path,
             capture_output=True,
             text=True,
@@ -37,7 +39,7 @@ def test_bad_worker_settings_exit_2_with_one_line(tmp_path: Path) -> None:
 
 def test_the_parser_builds_without_torch_or_huey() -> None:
     code = (
-        "import sys; from spherelabel.cli.main import build_parser; build_parser(); "
+        "import sys; from app.main import build_parser; build_parser(); "
         "bad = [m for m in ('torch', 'huey', 'sqlalchemy') if m in sys.modules]; "
         "sys.exit(1 if bad else 0)"
     )

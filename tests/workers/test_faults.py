@@ -46,7 +46,7 @@ def worker(env: Env, folder: Path, **config: object) -> Iterator[subprocess.Pope
     """``spherelabel worker`` in its own process group; killed (the group) on exit."""
     log = (folder / f"worker-{time.monotonic_ns()}.log").open("wb")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "spherelabel.cli.main", "worker", "-v"],
+        [sys.executable, "-m", "app.main", "worker", "-v"],
         env=worker_env(env.ctx.settings, **config),
         cwd=folder,
         stdout=log,

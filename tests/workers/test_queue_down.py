@@ -39,7 +39,7 @@ def test_a_worker_against_a_dead_redis_retries_in_one_line_each(tmp_path: Path) 
     }
     env.pop("SPHERELABEL_DATABASE_URL", None)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "spherelabel.cli.main", "worker"],
+        [sys.executable, "-m", "app.main", "worker"],
         cwd=ROOT,
         env=env,
         stdout=subprocess.PIPE,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from plyfile import PlyData, PlyElement
 
-from spherelabel.cli.main import main
+from app.main import main
 from spherelabel.io import read_scan, write_scan
 from spherelabel.projected import load_projected
 from spherelabel.scan import Scan
