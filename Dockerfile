@@ -5,6 +5,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends libusb-1.0-0 li
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY spherelabel spherelabel
+COPY contracts contracts
 COPY models models
 COPY server server
 COPY workers workers

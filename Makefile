@@ -21,6 +21,6 @@ bench: setup
 	.venv/bin/spherelabel bench all --json docs/bench/latest.json
 
 lint: setup
-	$(PY) -m ruff check spherelabel models server workers experiments app tests
-	$(PY) -m ruff format --check spherelabel models server workers experiments app tests
+	$(PY) -m ruff check spherelabel contracts models server workers experiments app tests
+	$(PY) -m ruff format --check spherelabel contracts models server workers experiments app tests
 	$(PY) -m mypy

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from contracts.jobs import DEFAULT_MEMBERS
 from spherelabel.progress import cli_bar
 
 DEFAULT_SCANS = 12
@@ -53,7 +54,7 @@ class DemoSettings:
     project: str = "demo"
     step_deg: float = 0.5
     stacks: tuple[str, ...] = ("IRZ_raw", "IRZ", "N3", "CAP", "IRZ_N3_CAP")
-    members: tuple[str, ...] = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
+    members: tuple[str, ...] = DEFAULT_MEMBERS
     train_stack: str = "IRZ"
     epochs: int = 3
     seed_patches: int = 4

@@ -11,8 +11,8 @@ extra server; every worker on the machine shares the file) or ``redis://host:por
 several machines share it). An optional ``?queue=NAME`` names the queue inside that storage
 (default ``spherelabel``), so separate deployments or test runs can share one Redis.
 
-The API process calls ``enqueue_job(settings, job_id)`` after it commits a job row; that imports
-Huey and the server's settings only (no torch, no database).
+The API process calls ``enqueue_job(settings.huey_url, job_id)`` after it commits a job row; that
+imports Huey only (no torch, no database, nothing of ``workers``).
 """
 
 from __future__ import annotations
@@ -27,8 +27,6 @@ from spherelabel.errors import ConfigError
 
 if TYPE_CHECKING:
     from huey import Huey
-
-    from server.settings import Settings
 
 DEFAULT_QUEUE = "spherelabel"
 TASK_NAME = "run_job"
@@ -102,12 +100,13 @@ def enqueue(huey: Huey, job_id: int, *, delay_s: float = 0.0) -> None:
     huey.enqueue(task_class((int(job_id),), {}, eta=eta))
 
 
-def enqueue_job(settings: Settings, job_id: int) -> None:
-    """Queue job ``job_id`` on the queue ``settings`` names: what the API calls after commit.
+def enqueue_job(queue_url: str, job_id: int) -> None:
+    """Queue job ``job_id`` on the queue at ``queue_url`` (``Settings.huey_url``): what the API
+    calls after commit.
 
     If this fails (the queue is down) the row stays queued and the next sweep enqueues it.
     """
-    enqueue(_enqueuer(settings.huey_url), job_id)
+    enqueue(_enqueuer(queue_url), job_id)
 
 
 def queued_job_ids(huey: Huey) -> set[int]:

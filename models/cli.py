@@ -12,9 +12,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from contracts.jobs import DEFAULT_MEMBERS
 from spherelabel.errors import ConfigError
 
-from .registry import DEMO_ENSEMBLE, member_names, parse_member_list
+from .registry import member_names, parse_member_list
 
 
 def register(subparsers: Any) -> None:
@@ -43,9 +44,9 @@ def _register_train(subparsers: Any) -> None:
     )
     p.add_argument(
         "--members",
-        default=",".join(DEMO_ENSEMBLE),
+        default=",".join(DEFAULT_MEMBERS),
         metavar="A,B,C",
-        help=f"comma-separated members (default {','.join(DEMO_ENSEMBLE)})",
+        help=f"comma-separated members (default {','.join(DEFAULT_MEMBERS)})",
     )
     p.add_argument("--stack", required=True, metavar="NAME", help="feature stack, e.g. IRZ_N3_CAP")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="checkpoint folder")

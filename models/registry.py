@@ -1,10 +1,11 @@
 """The registry of ensemble members: a name -> (smp architecture, encoder, fixed kwargs).
 
 The paper's ensemble is UNet++/ResNet-34, DeepLabV3+/EfficientNet-B3 and SegFormer/MiT-B1
-(``PAPER_ENSEMBLE``). Smaller members train on a CPU for the demo and the tests
-(``DEMO_ENSEMBLE``, with lighter decoders; ``unet_tiny``). A member's name plus its build options
-(channels, classes, fusion) is all a checkpoint needs to rebuild it, as in smp's model zoo (so a
-checkpoint saved before a member's definition changed no longer loads).
+(``PAPER_ENSEMBLE``). Smaller members train on a CPU for the demo and the tests (with lighter
+decoders; ``unet_tiny``); the default ensemble is ``contracts.jobs.DEFAULT_MEMBERS``. A member's
+name plus its build options (channels, classes, fusion) is all a checkpoint needs to rebuild it,
+as in smp's model zoo (so a checkpoint saved before a member's definition changed no longer
+loads).
 This module imports no torch: the CLI lists members without loading it.
 """
 
@@ -131,4 +132,3 @@ for _spec in (
     register_member(_spec)
 
 PAPER_ENSEMBLE: tuple[str, ...] = ("unetpp_r34", "deeplabv3p_effb3", "segformer_mitb1")
-DEMO_ENSEMBLE: tuple[str, ...] = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")

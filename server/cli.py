@@ -9,12 +9,12 @@ import getpass
 import secrets
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from spherelabel.errors import ConfigError, SphereLabelError
+from spherelabel.errors import ConfigError
 
 ROLES = ("annotator", "curator", "admin")
 VIEWER_FOLDERS_POLL_S = 2.0
@@ -115,20 +115,6 @@ def _database() -> Iterator[Any]:
         db.dispose()
 
 
-def _api_errors(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
-    """Service errors (409 name taken, 404 …) become one-line CLI errors (exit 2)."""
-
-    def run(args: argparse.Namespace) -> int:
-        from server.errors import ApiError
-
-        try:
-            return fn(args)
-        except ApiError as exc:
-            raise SphereLabelError(exc.detail) from None
-
-    return run
-
-
 def _viewer_folders(args: argparse.Namespace) -> int:
     from server.settings import get_settings
     from server.viewer_folders import ProjectMissing, write_viewer_folders
@@ -175,7 +161,6 @@ def _password(given: str | None) -> tuple[str, bool]:
     return secrets.token_urlsafe(15), True
 
 
-@_api_errors
 def _users_add(args: argparse.Namespace) -> int:
     from pydantic import TypeAdapter, ValidationError
 
@@ -209,7 +194,6 @@ def _users_list(args: argparse.Namespace) -> int:
     return 0
 
 
-@_api_errors
 def _users_token(args: argparse.Namespace) -> int:
     import sqlalchemy as sa
 

@@ -21,6 +21,7 @@ from starlette.responses import JSONResponse
 if TYPE_CHECKING:
     from fastapi import FastAPI
 
+from contracts.errors import Contended, Gone
 from spherelabel.errors import (
     ConfigError,
     FileTooLargeError,
@@ -42,7 +43,9 @@ class Problem(BaseModel):
     code: str
 
 
-class ApiError(Exception):
+class ApiError(SphereLabelError):
+    """A use case refused the call; a core error too, so a worker records its one line."""
+
     status = 400
     code = "bad_request"
 
@@ -58,7 +61,7 @@ class ApiError(Exception):
         return {"WWW-Authenticate": "Bearer"} if self.status == 401 else None
 
 
-class NotFound(ApiError):
+class NotFound(ApiError, Gone):
     status, code = 404, "not_found"
 
 
@@ -70,7 +73,7 @@ class Forbidden(ApiError):
     status, code = 403, "forbidden"
 
 
-class Conflict(ApiError):
+class Conflict(ApiError, Contended):
     status, code = 409, "conflict"
 
 

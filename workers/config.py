@@ -14,6 +14,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from contracts.jobs import DEFAULT_MEMBERS
 from spherelabel.review import ReviewParams
 
 WorkerType = Literal["process", "thread"]
@@ -33,7 +34,7 @@ class RetrainPolicy(BaseModel):
     corrected_pixels: int | None = Field(default=None, ge=1, description="M corrected pixels")
     verified_coverage: float = Field(default=0.95, gt=0, le=1)
     members: list[str] = Field(
-        default_factory=lambda: ["unet_r18", "deeplabv3p_mnv2", "segformer_mitb0"],
+        default_factory=lambda: [str(m) for m in DEFAULT_MEMBERS],
         min_length=1,
         description="registry names of the members a policy retrain trains",
     )

@@ -34,6 +34,7 @@ import time
 from functools import partial
 from typing import TYPE_CHECKING
 
+from contracts.queue import build_huey, parse_queue_url
 from server.db.migrate import upgrade
 from server.settings import Settings
 
@@ -41,7 +42,6 @@ from .config import WorkerConfig
 from .context import WorkerContext
 from .dispatch import run_job
 from .jobrun import REQUEUE_DELAY_S
-from .queue import build_huey, parse_queue_url
 from .sweep import sweep
 
 if TYPE_CHECKING:

@@ -55,7 +55,7 @@ class WorkerContext:
     @property
     def huey(self) -> Huey:
         """This process's handle on the queue (for the follow-up jobs tasks enqueue)."""
-        from .queue import build_huey
+        from contracts.queue import build_huey
 
         local = self._local()
         if "huey" not in local:
@@ -72,7 +72,7 @@ class WorkerContext:
         return self.config.device
 
     def enqueue(self, job_id: int, *, delay_s: float = 0.0) -> None:
-        from .queue import enqueue
+        from contracts.queue import enqueue
 
         enqueue(self.huey, job_id, delay_s=delay_s)
 

@@ -23,9 +23,8 @@ import numpy as np
 import sqlalchemy as sa
 from pydantic import ValidationError
 
+from contracts.jobs import ExportPayload, RefinePayload
 from server.db import Job, LabelSource, LabelVersion, Scan
-from server.errors import ApiError
-from server.schemas.jobs import ExportPayload, RefinePayload
 from server.services import artefacts as artefacts_service
 from server.services import labels as labels_service
 from server.services import projects as projects_service
@@ -125,12 +124,9 @@ def refine_body(run: JobRun, job: Job) -> Outcome:
         source = payload.label_version or head
         if source == 0:
             raise JobFailed(f"scan {scan.id} has no labels to refine")
-        try:
-            mask = labels_service.load_mask(
-                storage, labels_service.get_version(session, scan_id=scan.id, version=source)
-            )
-        except ApiError as exc:
-            raise JobFailed(exc.detail) from None
+        mask = labels_service.load_mask(
+            storage, labels_service.get_version(session, scan_id=scan.id, version=source)
+        )
         schema = projects_service.class_schema(scan.project)
         grid = dict(scan.project.grid)
         stage1 = stage1_features(storage, session, scan.id)
@@ -145,20 +141,17 @@ def refine_body(run: JobRun, job: Job) -> Outcome:
         current = session.get(Scan, payload.scan_id)
         if current is None:
             raise JobFailed(f"scan {payload.scan_id} was deleted while it was refined")
-        try:
-            row = labels_service.save_version(
-                session,
-                storage,
-                scan=current,
-                base_version=head,
-                mask=result.refined_mask,
-                verified=None,
-                author_id=None,
-                source=LabelSource.refined,
-                message=f"{marker} {payload.method} on version {source}",
-            )
-        except ApiError as exc:
-            raise JobFailed(f"{exc.detail}") from None
+        row = labels_service.save_version(
+            session,
+            storage,
+            scan=current,
+            base_version=head,
+            mask=result.refined_mask,
+            verified=None,
+            author_id=None,
+            source=LabelSource.refined,
+            message=f"{marker} {payload.method} on version {source}",
+        )
     changed = result.refinement.changed()
     return Outcome(
         message=f"label version {row.version}: {int(result.diff.sum())} pixel(s) changed",
@@ -195,10 +188,7 @@ def export_body(run: JobRun, job: Job) -> Outcome:
             if version == 0:
                 skipped.append({"scan_id": scan_id, "why": "no labels"})
                 continue
-            try:
-                row = labels_service.get_version(session, scan_id=scan_id, version=version)
-            except ApiError as exc:
-                raise JobFailed(exc.detail) from None
+            row = labels_service.get_version(session, scan_id=scan_id, version=version)
             mask = labels_service.load_mask(storage, row)
             schema = projects_service.class_schema(scan.project)
             grid, name, safe = dict(scan.project.grid), scan.name, export_name(scan)

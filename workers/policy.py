@@ -15,9 +15,9 @@ from datetime import datetime
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
+from contracts.jobs import TrainPayload
 from server.db import AnnotationEvent, Job, JobStatus, JobType, Project, Scan
 from server.db.session import begin_write
-from server.schemas.jobs import TrainPayload
 from server.services import jobs as jobs_service
 
 from .config import RetrainPolicy

@@ -20,10 +20,10 @@ import sqlalchemy as sa
 from pydantic import BaseModel, ValidationError
 from sqlalchemy.orm import Session
 
+from contracts.errors import Gone
+from contracts.jobs import EvaluatePayload, PredictPayload
 from server.db import Job, ModelVersion, Project, Scan
 from server.db.session import begin_write
-from server.errors import NotFound
-from server.schemas.jobs import EvaluatePayload, PredictPayload
 from server.services import labels as labels_service
 from server.services import predictions as predictions_service
 from spherelabel.progress import scaled
@@ -130,7 +130,7 @@ def predict_body(run: JobRun, job: Job) -> Outcome:
                     maps=maps,
                     stats={"members": [m.name for m in members], "job_id": job.id},
                 )
-            except NotFound:  # deleted while we predicted
+            except Gone:  # deleted while we predicted
                 missing.append(scan.id)
                 cands.pop()
                 continue

@@ -23,14 +23,15 @@ from typing import TYPE_CHECKING
 
 import sqlalchemy as sa
 
+from contracts.queue import enqueue, queued_job_ids
 from server.db import Job, JobStatus, JobType, Scan, ScanStatus, utcnow
 from server.db.session import begin_write, rows_affected
 from server.services import jobs as jobs_service
 
 from .context import WorkerContext
+from .member_jobs import child_ids, is_member
 from .policy import maybe_retrain, project_ids
-from .queue import enqueue, queued_job_ids
-from .training import child_ids, is_member, settle
+from .training import settle
 
 if TYPE_CHECKING:
     from huey import Huey

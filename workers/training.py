@@ -27,77 +27,53 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import sqlalchemy as sa
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
+from contracts.jobs import (
+    DEFAULT_MEMBERS,
+    DEFAULT_STACK,
+    MemberPayload,
+    TrainOptions,
+    TrainPayload,
+)
+from contracts.queue import queued_job_ids
+from contracts.train import MemberPlan, ScanRef, TrainParams, TrainPlan
 from models.dataset import ScanSample
 from server.db import Job, JobStatus, JobType, ModelVersion, Project, Scan, utcnow
-from server.db.session import begin_write
-from server.schemas.jobs import TrainOptions, TrainPayload
 from server.services import jobs as jobs_service
 from server.services import projects as projects_service
 
 from .context import WorkerContext
 from .ensemble import active_version
 from .jobrun import JobCancelled, JobFailed, JobRun, Outcome, execute
-from .queue import queued_job_ids
+from .member_jobs import child_ids, lock_job, stored_plan
 from .samples import human_version, labelled_sample, project_scans
+from .versions import join
 
 if TYPE_CHECKING:
-    from models.train import TrainParams
-
-DEFAULT_MEMBERS = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
-DEFAULT_STACK = "IRZ_N3_CAP"
+    from models.train import TrainParams as MemberTrainParams
 
 
-class MemberPayload(BaseModel):
-    """The payload of a member's child job; the plan itself lives in the parent's result."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    project_id: int
-    parent_job_id: int
-    member_index: int
-    member: str
-
-
-def member_params(params: dict[str, Any], *, seed: int, device: str) -> TrainParams:
-    """One member's TrainParams from a train plan's ``params`` (the member job and the loop
-    benchmark's direct baseline train with exactly these)."""
+def member_params(params: TrainParams, *, seed: int, device: str) -> MemberTrainParams:
+    """One member's ``models.train.TrainParams`` from a plan's parameters (the member job and the
+    loop benchmark's direct baseline train with exactly these)."""
     from models.tiling import TileParams
-    from models.train import TrainParams
+    from models.train import TrainParams as MemberTrainParams
 
-    return TrainParams(
-        epochs=params["epochs"],
-        patience=params["patience"],
-        lr=params["lr"],
-        batch_size=params["batch_size"],
-        tiles=TileParams(**params["tiles"]),
-        fusion=params["fusion"],
-        pseudo_threshold=params["pseudo_threshold"],
-        pseudo_weight=params["pseudo_weight"],
-        time_budget_s=params.get("time_budget_s"),  # absent in jobs planned before the option
+    return MemberTrainParams(
+        epochs=params.epochs,
+        patience=params.patience,
+        lr=params.lr,
+        batch_size=params.batch_size,
+        tiles=TileParams(n_tiles=params.tiles.n_tiles, buffer=params.tiles.buffer),
+        fusion=params.fusion,
+        pseudo_threshold=params.pseudo_threshold,
+        pseudo_weight=params.pseudo_weight,
+        time_budget_s=params.time_budget_s,
         seed=seed,
         device=device,
     )
-
-
-def is_member(job: Job) -> bool:
-    return job.type is JobType.train and "parent_job_id" in job.payload
-
-
-def child_ids(parent: Job) -> list[int]:
-    return [int(m["job_id"]) for m in parent.result.get("members", [])]
-
-
-def lock_job(session: Session, job_id: int) -> Job | None:
-    """Start a write transaction holding job ``job_id``'s row (FOR UPDATE; SQLite: IMMEDIATE)."""
-    begin_write(session)
-    job = session.scalar(sa.select(Job).where(Job.id == job_id).with_for_update())
-    if job is not None:
-        session.refresh(job)
-    return job
 
 
 # -- the parent ---------------------------------------------------------------------------------
@@ -108,8 +84,6 @@ def run_parent(ctx: WorkerContext, job: Job) -> None:
 
 
 def parent_body(run: JobRun, job: Job) -> Outcome:
-    from .versions import join
-
     with run.ctx.db.session_factory() as session:
         if "plan" not in job.result:
             _plan(run, session, job)
@@ -209,33 +183,23 @@ def _plan(run: JobRun, session: Session, job: Job) -> None:
             m = base.members[i]
             if m.get("name") == name and m.get("stack") == stack:
                 init = m.get("weights_sha256")
-        members.append({"name": name, "seed": opts.seed + i, "init_sha256": init})
-    plan: dict[str, Any] = {
-        "stack": stack,
-        "members": members,
-        "train": [
-            {"scan_id": s.id, "label_version": v.version}
+        members.append(MemberPlan(name=name, seed=opts.seed + i, init_sha256=init))
+    plan = TrainPlan(
+        stack=stack,
+        members=members,
+        train=[
+            ScanRef(scan_id=s.id, label_version=v.version)
             for s, v in labelled
             if s.id not in val_ids
         ],
-        "val": [
-            {"scan_id": s.id, "label_version": v.version} for s, v in labelled if s.id in val_ids
+        val=[
+            ScanRef(scan_id=s.id, label_version=v.version) for s, v in labelled if s.id in val_ids
         ],
-        "base_model_version_id": None if base is None else base.id,
-        "pseudo_model_version_id": None if base is None or not opts.pseudo_labels else base.id,
-        "params": {
-            "epochs": payload.epochs,
-            "patience": opts.patience,
-            "lr": opts.lr,
-            "batch_size": opts.batch_size,
-            "tiles": {"n_tiles": opts.n_tiles, "buffer": opts.buffer},
-            "fusion": opts.fusion,
-            "pseudo_threshold": opts.pseudo_threshold,
-            "pseudo_weight": opts.pseudo_weight,
-            "time_budget_s": opts.time_budget_s,
-        },
-        "options": opts.model_dump(),
-    }
+        base_model_version_id=None if base is None else base.id,
+        pseudo_model_version_id=None if base is None or not opts.pseudo_labels else base.id,
+        params=TrainParams.from_job(payload, opts),
+        options=opts.model_dump(),
+    )
     parent = lock_job(session, job.id)
     if parent is None or parent.status is not JobStatus.running:
         session.rollback()
@@ -250,7 +214,7 @@ def _plan(run: JobRun, session: Session, job: Job) -> None:
                 project_id=payload.project_id,
                 parent_job_id=job.id,
                 member_index=i,
-                member=m["name"],
+                member=m.name,
             ),
             user=None,
             project_id=payload.project_id,
@@ -263,16 +227,16 @@ def _plan(run: JobRun, session: Session, job: Job) -> None:
     session.flush()
     parent.result = {
         **parent.result,
-        "plan": plan,
+        "plan": plan.model_dump(mode="json"),
         "members": [
-            {"name": m["name"], "job_id": c.id} for m, c in zip(members, children, strict=True)
+            {"name": m.name, "job_id": c.id} for m, c in zip(members, children, strict=True)
         ],
     }
-    parent.message = f"training {len(members)} member(s) on {len(plan['train'])} scan(s)"
+    parent.message = f"training {len(members)} member(s) on {len(plan.train)} scan(s)"
     session.commit()
     run.log(
         f"plan: {len(members)} member(s) {', '.join(names)} on stack {stack}; "
-        f"{len(plan['train'])} training, {len(plan['val'])} validation scan(s)"
+        f"{len(plan.train)} training, {len(plan.val)} validation scan(s)"
         + (f"; warm start from version {base.version}" if base is not None else "")
     )
 
@@ -299,7 +263,7 @@ def member_body(run: JobRun, job: Job) -> Outcome:
         parent = session.get(Job, payload.parent_job_id)
         if parent is None or "plan" not in parent.result:
             raise JobFailed(f"the train job {payload.parent_job_id} of this member is gone")
-        plan = parent.result["plan"]
+        plan = stored_plan(parent)
         project = session.get(Project, payload.project_id)
         if project is None:
             raise JobFailed(f"project {payload.project_id} was deleted")
@@ -308,21 +272,21 @@ def member_body(run: JobRun, job: Job) -> Outcome:
         val: list[ScanSample] = []
         val_ids: list[int] = []
         gone: list[int] = []
-        for part, samples in (("train", train), ("val", val)):
-            for entry in plan[part]:
-                scan = session.get(Scan, entry["scan_id"])
+        for refs, samples in ((plan.train, train), (plan.val, val)):
+            for entry in refs:
+                scan = session.get(Scan, entry.scan_id)
                 if scan is None:
-                    gone.append(entry["scan_id"])
+                    gone.append(entry.scan_id)
                     continue
-                if part == "val":
+                if samples is val:
                     val_ids.append(scan.id)
-                pseudo = plan["pseudo_model_version_id"] if part == "train" else None
+                pseudo = plan.pseudo_model_version_id if samples is train else None
                 samples.append(
                     labelled_sample(
                         session,
                         storage,
                         scan,
-                        label_version=entry["label_version"],
+                        label_version=entry.label_version,
                         pseudo_model_id=pseudo,
                     )
                 )
@@ -330,30 +294,30 @@ def member_body(run: JobRun, job: Job) -> Outcome:
         run.log(f"scans deleted since the plan, left out: {gone}")
     if not train:
         raise JobFailed("every training scan of the plan was deleted")
-    spec = plan["members"][payload.member_index]
-    train_params = member_params(plan["params"], seed=spec["seed"], device=ctx.device)
-    init = spec.get("init_sha256")
+    spec = plan.members[payload.member_index]
+    train_params = member_params(plan.params, seed=spec.seed, device=ctx.device)
+    init = spec.init_sha256
     init_path = storage.path(init) if init and storage.exists(init) else None
 
     def on_epoch(r: EpochReport) -> None:
         val_text = "" if r.val is None else f", val mIoU {r.score:.4f}"
         run.log(
-            f"{spec['name']} epoch {r.epoch}: loss {r.train_loss:.4f}{val_text}"
+            f"{spec.name} epoch {r.epoch}: loss {r.train_loss:.4f}{val_text}"
             f" ({r.seconds:.1f} s){' *' if r.best else ''}"
         )
 
     run.log(
-        f"training {spec['name']} (seed {spec['seed']}) on {len(train)} scan(s)"
+        f"training {spec.name} (seed {spec.seed}) on {len(train)} scan(s)"
         + (", warm start" if init_path else "")
     )
     with storage.temp_dir() as tmp:
-        out = Path(tmp) / f"{spec['name']}.pt"
+        out = Path(tmp) / f"{spec.name}.pt"
         result = train_member(
-            spec["name"],
+            spec.name,
             train,
             val,
             schema=schema,
-            stack=plan["stack"],
+            stack=plan.stack,
             params=train_params,
             init_from=init_path,
             out=out,
@@ -369,18 +333,18 @@ def member_body(run: JobRun, job: Job) -> Outcome:
             with probs.open("wb") as fh:
                 np.savez(fh, **arrays)
             val_blob = storage.put_file(probs).sha256
-    member_spec = get_member_spec(spec["name"])
+    member_spec = get_member_spec(spec.name)
     val_scores = result.meta.metrics.get("val") or {}
     return Outcome(
-        message=f"{spec['name']}: best epoch {result.best_epoch}",
+        message=f"{spec.name}: best epoch {result.best_epoch}",
         result={
-            "name": spec["name"],
+            "name": spec.name,
             "arch": member_spec.arch,
             "encoder": member_spec.encoder,
             "stack": result.meta.inputs.stack,
             "fusion": result.meta.member.fusion,
             "in_channels": result.meta.member.in_channels,
-            "seed": spec["seed"],
+            "seed": spec.seed,
             "weights_sha256": blob.sha256,
             "warm_start": init_path is not None,
             "best_epoch": result.best_epoch,
@@ -434,8 +398,6 @@ def settle(ctx: WorkerContext, parent_id: int, *, may_join: bool) -> None:
         parent.result = {**parent.result, "join": {"worker": ctx.name, "at": now.isoformat()}}
         parent.worker, parent.heartbeat_at = ctx.name, now
         session.commit()
-    from .versions import join
-
     run = JobRun(ctx, parent_id)
     if run.adopt():
         execute(run, join)

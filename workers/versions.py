@@ -23,17 +23,17 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
+from contracts.errors import Contended
+from contracts.jobs import PredictPayload, TrainOptions
 from server.db import Job, JobType, ModelStatus, ModelVersion, Project, Scan
-from server.errors import Conflict
-from server.schemas.jobs import PredictPayload
 from server.services import jobs as jobs_service
 from server.services import models as models_service
 from server.services import projects as projects_service
 
 from .ensemble import active_version, load_members, score, score_probs
 from .jobrun import JobFailed, JobRun, Outcome
+from .member_jobs import child_ids, lock_job, stored_plan
 from .samples import human_coverage, human_version, labelled_sample, project_scans
-from .training import TrainOptions, child_ids, lock_job
 
 FULLY_LABELLED = 0.999
 PREDICT_CHUNK = 5
@@ -48,8 +48,8 @@ def join(run: JobRun, job: Job) -> Outcome:
         parent = session.get(Job, job.id)
         assert parent is not None
         session.refresh(parent)
-        plan = parent.result["plan"]
-        opts = TrainOptions.model_validate(plan["options"])
+        plan = stored_plan(parent)
+        opts = TrainOptions.model_validate(plan.options)
         project = session.get(Project, job.project_id)
         if project is None:
             raise JobFailed("the project was deleted")
@@ -59,29 +59,28 @@ def join(run: JobRun, job: Job) -> Outcome:
         member_rows = [m.result for m in members if m is not None]
         existing = session.scalar(sa.select(ModelVersion).where(ModelVersion.job_id == job.id))
         val, val_ids = [], []
-        for entry in plan["val"]:
-            scan = session.get(Scan, entry["scan_id"])
+        for entry in plan.val:
+            scan = session.get(Scan, entry.scan_id)
             if scan is not None:
                 val.append(
-                    labelled_sample(session, storage, scan, label_version=entry["label_version"])
+                    labelled_sample(session, storage, scan, label_version=entry.label_version)
                 )
                 val_ids.append(scan.id)
         active = active_version(session, project.id)
     if existing is None:
         metrics = _evaluate(run, member_rows, val, val_ids, active, opts)
         with ctx.db.session_factory() as session:
-            try:
-                version = models_service.register_model_version(
-                    session,
-                    project_id=project.id,
-                    members=member_rows,
-                    metrics=metrics,
-                    recipe={k: plan[k] for k in ("stack", "params", "options", "train", "val")},
-                    name=f"train job {job.id}",
-                    job_id=job.id,
-                )
-            except Conflict as exc:
-                raise JobFailed(str(exc)) from None
+            version = models_service.register_model_version(
+                session,
+                project_id=project.id,
+                members=member_rows,
+                metrics=metrics,
+                recipe=plan.model_dump(
+                    mode="json", include={"stack", "params", "options", "train", "val"}
+                ),
+                name=f"train job {job.id}",
+                job_id=job.id,
+            )
         run.log(f"registered model version {version.version}: {metrics['decision']}")
     else:
         version = existing
@@ -200,7 +199,7 @@ def _promote(session: Session, model_id: int) -> None:
         try:
             models_service.promote(session, model_id=model_id)
             return
-        except Conflict:  # a concurrent promotion; ours retires it on the next try
+        except Contended:  # a concurrent promotion; ours retires it on the next try
             session.rollback()
     raise JobFailed(f"could not promote model version {model_id}")
 

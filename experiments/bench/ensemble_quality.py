@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from models.registry import DEMO_ENSEMBLE, parse_member_list
+from contracts.jobs import DEFAULT_MEMBERS
+from models.registry import parse_member_list
 
 if TYPE_CHECKING:
     import numpy as np
@@ -36,7 +37,7 @@ def register_bench(bench_subparsers: Any) -> None:
     )
     p.add_argument("--json", type=Path, metavar="FILE", help="write results as JSON")
     p.add_argument("--dataset", default="synthetic,kitti", help="synthetic, kitti or both")
-    p.add_argument("--members", default=",".join(DEMO_ENSEMBLE), metavar="A,B,C")
+    p.add_argument("--members", default=",".join(DEFAULT_MEMBERS), metavar="A,B,C")
     p.add_argument("--stack", default="IRZ_N3", help="feature stack")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process (1)")
     p.add_argument(

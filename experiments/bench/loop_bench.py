@@ -250,7 +250,7 @@ def _wait(ctx: Any, job_id: int, timeout_s: float = 3600) -> Any:
 
 def _phases(ctx: Any, parent: Any) -> tuple[dict[str, float], list[Any], list[Any]]:
     from server.db import Job
-    from workers.training import child_ids
+    from workers.member_jobs import child_ids
 
     with ctx.db.session_factory() as session:
         members = [session.get(Job, i) for i in child_ids(parent)]
@@ -283,57 +283,57 @@ def _baseline(ctx: Any, parent: Any, args: argparse.Namespace) -> dict[str, floa
     from models.train import train_member
     from server.db import Project, Scan
     from server.services import projects as projects_service
+    from workers.member_jobs import stored_plan
     from workers.samples import labelled_sample
     from workers.training import member_params
 
-    plan = parent.result["plan"]
+    plan = stored_plan(parent)
     with ctx.db.session_factory() as session:
         schema = projects_service.class_schema(session.get(Project, parent.project_id))
 
-        def load(part: str) -> list[Any]:
+        def load(refs: list[Any]) -> list[Any]:
             return [
                 labelled_sample(
                     session,
                     ctx.storage,
-                    session.get(Scan, e["scan_id"]),
-                    label_version=e["label_version"],
+                    session.get(Scan, e.scan_id),
+                    label_version=e.label_version,
                 )
-                for e in plan[part]
+                for e in refs
             ]
 
-        train, val = load("train"), load("val")
-    p = plan["params"]
+        train, val = load(plan.train), load(plan.val)
     out: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for spec in plan["members"]:
-            init = spec.get("init_sha256")
-            params = member_params(p, seed=spec["seed"], device="cpu")
+        for spec in plan.members:
+            init = spec.init_sha256
+            params = member_params(plan.params, seed=spec.seed, device="cpu")
             t0 = time.perf_counter()
             train_member(
-                spec["name"],
+                spec.name,
                 train,
                 val,
                 schema=schema,
-                stack=plan["stack"],
+                stack=plan.stack,
                 params=params,
                 init_from=ctx.storage.path(init) if init else None,
-                out=Path(tmp) / f"{spec['name']}.pt",
+                out=Path(tmp) / f"{spec.name}.pt",
             )
-            out[spec["name"]] = round(time.perf_counter() - t0, 2)
+            out[spec.name] = round(time.perf_counter() - t0, 2)
     return out
 
 
 def run_loop_bench(args: argparse.Namespace) -> int:
     import torch
 
+    from contracts.jobs import TrainPayload
+    from contracts.queue import enqueue_job
     from models.registry import parse_member_list
     from server.db import JobType
     from server.db.migrate import upgrade
-    from server.schemas.jobs import TrainPayload
     from server.services import jobs as jobs_service
     from workers.config import WorkerConfig
     from workers.context import WorkerContext
-    from workers.queue import enqueue_job
 
     names = parse_member_list(args.members)
     torch.set_num_threads(args.threads)
@@ -371,7 +371,7 @@ def run_loop_bench(args: argparse.Namespace) -> int:
             session.add(job)
             session.commit()
             parent_id = job.id
-        enqueue_job(settings, parent_id)
+        enqueue_job(settings.huey_url, parent_id)
         parent = _wait(ctx, parent_id)
         if parent.status.value != "succeeded":
             raise ConfigError(f"the loop's train job {parent.status.value}: {parent.message}")

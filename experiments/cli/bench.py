@@ -8,6 +8,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from contracts.jobs import DEFAULT_MEMBERS
 from spherelabel.cli.synth import positive_int
 
 DEFAULT_LAZ = Path("../shared/data/tls/rtls_riegl_vz400i_single_scan.laz")
@@ -148,7 +149,7 @@ def _register_loop(bench_subparsers: Any) -> None:
     p.add_argument("--json", type=Path, metavar="FILE", help="write results as JSON")
     p.add_argument("--scans", type=int, default=10, help="corrected scans (default 10)")
     p.add_argument("--step", type=float, default=0.25, help="grid step in degrees (default 0.25)")
-    p.add_argument("--members", default="unet_r18,deeplabv3p_mnv2,segformer_mitb0")
+    p.add_argument("--members", default=",".join(DEFAULT_MEMBERS))
     p.add_argument("--stack", default="IRZ", help="feature stack of the members (default IRZ)")
     p.add_argument("--epochs", type=int, default=2)
     p.add_argument(

@@ -2,36 +2,17 @@
 
 from __future__ import annotations
 
-import enum
 from datetime import datetime
 from typing import Any
 
 import sqlalchemy as sa
 from sqlalchemy.orm import Mapped, mapped_column
 
+from contracts.jobs import JobStatus, JobType
+
 from .base import Base, str_enum, utcnow
 
-
-class JobType(enum.StrEnum):
-    ingest = "ingest"
-    features = "features"
-    train = "train"
-    predict = "predict"
-    refine = "refine"
-    export = "export"
-    evaluate = "evaluate"
-
-
-class JobStatus(enum.StrEnum):
-    queued = "queued"
-    running = "running"
-    succeeded = "succeeded"
-    failed = "failed"
-    cancelled = "cancelled"
-
-    @property
-    def finished(self) -> bool:
-        return self in {JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled}
+__all__ = ["Job", "JobStatus", "JobType"]
 
 
 class Job(Base):

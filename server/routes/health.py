@@ -9,6 +9,8 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from sqlalchemy.exc import SQLAlchemyError
 
+from contracts.queue import queue_problem
+
 from ..db.migrate import current_revision
 from ..deps import DatabaseDep, SettingsDep
 
@@ -47,8 +49,6 @@ def _database_check(db: DatabaseDep) -> tuple[Check, str | None]:
 def health(db: DatabaseDep, settings: SettingsDep) -> Health | JSONResponse:
     """``ok`` when the database and the job queue both answer; the database's dialect and
     migration revision, and each check."""
-    from workers.queue import queue_problem  # Huey's backends only: no torch
-
     database, revision = _database_check(db)
     problem = queue_problem(settings.huey_url)
     queue = Check(ok=problem is None, detail=problem or "")

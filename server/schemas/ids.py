@@ -3,11 +3,6 @@ every backend, so an absurd id is a 422, not a database overflow. Flags: JSON bo
 
 from __future__ import annotations
 
-from typing import Annotated
+from contracts.jobs import MAX_ID, Flag, Id
 
-from pydantic import Field
-
-MAX_ID = 2**31 - 1
-Id = Annotated[int, Field(ge=1, le=MAX_ID)]
-Flag = Annotated[bool, Field(strict=True)]
-"""A JSON boolean in a request body: ``true``/``false`` only (not 1, 0 or "true" as a string)."""
+__all__ = ["MAX_ID", "Flag", "Id"]

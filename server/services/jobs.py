@@ -17,13 +17,15 @@ import sqlalchemy as sa
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
+from contracts.jobs import TrainPayload
+from contracts.queue import enqueue_job
 from spherelabel.errors import ConfigError
 from spherelabel.stacks import needed_groups, resolve, resolve_all
 
 from ..db import Job, JobStatus, JobType, Project, Role, Scan, User, utcnow
 from ..db.session import begin_write, rows_affected
 from ..errors import Conflict, Invalid, NotFound
-from ..schemas.jobs import JobCreate, TrainPayload
+from ..schemas.jobs import JobCreate
 from ..settings import Settings
 from . import members as members_service
 
@@ -66,9 +68,7 @@ def enqueue(settings: Settings | None, job_ids: Iterable[int]) -> None:
         return
     for job_id in job_ids:
         try:
-            from workers.queue import enqueue_job  # Huey and the settings only: no torch
-
-            enqueue_job(settings, job_id)
+            enqueue_job(settings.huey_url, job_id)
         except Exception:  # any queue failure: the row is the source of truth
             log.warning("could not enqueue job %s; the workers' sweep will", job_id, exc_info=True)
 

@@ -22,6 +22,7 @@ import sqlalchemy as sa
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from contracts.jobs import IngestPayload
 from spherelabel.errors import SphereLabelError
 from spherelabel.io import FORMATS, ScanHead, detect_format, probe
 from spherelabel.scan import Scan as CloudScan
@@ -30,7 +31,6 @@ from spherelabel.scanner_pose import resolve_scanner_pose
 from ..db import Job, JobType, LabelVersion, Project, Scan, ScanStatus, User
 from ..db.session import begin_write
 from ..errors import Conflict, Invalid, NotFound, TooLarge
-from ..schemas.jobs import IngestPayload
 from ..schemas.scans import ImportFile, ScanDetail, ScanRead
 from ..settings import Settings
 from ..storage import BlobRef, BlobWriter, Storage

@@ -9,9 +9,10 @@ import huggingface_hub.constants
 import pytest
 import torch
 
+from contracts.jobs import DEFAULT_MEMBERS
 from models.fusion import MultiEncoder
 from models.members import MemberConfig, build_member, encoder_state
-from models.registry import DEMO_ENSEMBLE, PAPER_ENSEMBLE, member_names, parse_member_list
+from models.registry import PAPER_ENSEMBLE, member_names, parse_member_list
 from spherelabel.errors import ConfigError, SphereLabelError
 
 
@@ -25,7 +26,7 @@ def test_member_builds_and_runs_on_a_small_tile(name: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", PAPER_ENSEMBLE + DEMO_ENSEMBLE)
+@pytest.mark.parametrize("name", PAPER_ENSEMBLE + DEFAULT_MEMBERS)
 def test_member_multi_encoder_on_nine_channels(name: str) -> None:
     model = build_member(MemberConfig(name=name, in_channels=9, num_classes=8)).eval()
     assert isinstance(model.encoder, MultiEncoder) and model.encoder.groups == 3

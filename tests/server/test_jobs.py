@@ -183,7 +183,7 @@ def test_jobs_with_a_stale_heartbeat_are_requeued_then_failed(
 def test_a_new_job_is_put_on_the_queue(
     client: TestClient, curator: Account, settings: Settings
 ) -> None:
-    from workers.queue import build_huey, queued_job_ids
+    from contracts.queue import build_huey, queued_job_ids
 
     project = new_project(client, curator)
     job = submit_evaluate(client, curator, project)

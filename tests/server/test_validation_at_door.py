@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from contracts.jobs import MemberName
 from models.registry import member_names
-from server.schemas.jobs import MemberName
 
 from .conftest import Account, new_project, upload
 

@@ -25,6 +25,7 @@ from typing import Any
 import pytest
 import sqlalchemy as sa
 
+from contracts.queue import build_huey
 from server.db import (
     Artefact,
     Job,
@@ -52,7 +53,6 @@ from tests.conftest import need_service
 from workers.config import WorkerConfig
 from workers.context import WorkerContext
 from workers.dispatch import run_job
-from workers.queue import build_huey
 
 GRID = {"step_v_deg": 1.0, "step_h_deg": 1.0}
 FEATURES = {"radius": 0.5, "max_neighbors": 20}

@@ -19,14 +19,14 @@ from pathlib import Path
 import pytest
 import sqlalchemy as sa
 
+from contracts.jobs import ExportPayload, PredictPayload, RefinePayload
+from contracts.queue import build_huey
 from server.db import Job, JobStatus, JobType, ModelStatus
-from server.schemas.jobs import ExportPayload, PredictPayload, RefinePayload
 from server.services import jobs as jobs_service
 from server.services import scans as scans_service
 from workers.context import WorkerContext
-from workers.queue import build_huey
+from workers.member_jobs import child_ids
 from workers.sweep import sweep
-from workers.training import child_ids
 
 from .conftest import Env, fast_config, worker_env
 from .test_training import train, versions

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import sqlalchemy as sa
 
+from contracts.jobs import TrainPayload
 from server.db import (
     JobStatus,
     JobType,
@@ -17,7 +18,6 @@ from server.db import (
     ScanStatus,
     User,
 )
-from server.schemas.jobs import TrainPayload
 from server.services import scans as scans_service
 from spherelabel.io import write_scan
 from spherelabel.synthetic import SynthParams, generate_scan

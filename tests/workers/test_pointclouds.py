@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sqlalchemy as sa
 
+from contracts.jobs import EvaluatePayload, ExportPayload, RefinePayload
 from server.db import Job, JobStatus, JobType, LabelSource, LabelVersion, ModelVersion, Scan
-from server.schemas.jobs import EvaluatePayload, ExportPayload, RefinePayload
 
 from .conftest import Env
 from .test_training import train

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import sqlalchemy as sa
 
+from contracts.jobs import PredictPayload
 from server.db import JobStatus, JobType, Project, Resolution, ReviewItem, ReviewStatus, User
-from server.schemas.jobs import PredictPayload
 from server.services import review as review_service
 from spherelabel.review import ReviewParams, ReviewRegion, review_regions
 from workers.review_queue import rebuild_scan_queue

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sqlalchemy as sa
 
+from contracts.jobs import TrainPayload
 from server.db import (
     Job,
     JobStatus,
@@ -15,10 +16,9 @@ from server.db import (
     ReviewStatus,
     Scan,
 )
-from server.schemas.jobs import TrainPayload
 from workers.ensemble import load_members, score
+from workers.member_jobs import child_ids
 from workers.samples import labelled_sample
-from workers.training import child_ids
 
 from .conftest import TINY, Env
 

@@ -7,12 +7,12 @@ from datetime import timedelta
 import pytest
 import sqlalchemy as sa
 
+from contracts.jobs import EvaluatePayload, IngestPayload
+from contracts.queue import build_huey, enqueue_job, parse_queue_url, queued_job_ids
 from server.db import Job, JobStatus, JobType, Scan, ScanStatus, utcnow
-from server.schemas.jobs import EvaluatePayload, IngestPayload
 from spherelabel.errors import ConfigError
 from workers.context import WorkerContext
 from workers.dispatch import TASKS
-from workers.queue import build_huey, enqueue_job, parse_queue_url, queued_job_ids
 from workers.sweep import sweep
 
 from .conftest import Env, fast_config
@@ -50,7 +50,7 @@ def _evaluate_job(env: Env) -> int:
 
 def test_enqueue_job_reaches_the_workers_queue(env: Env) -> None:
     job_id = _evaluate_job(env)
-    enqueue_job(env.ctx.settings, job_id)  # what the API calls after committing the row
+    enqueue_job(env.ctx.settings.huey_url, job_id)  # what the API calls after committing the row
     assert queued_job_ids(env.huey) == {job_id}
     env.drain()
     job = env.job(job_id)  # no model yet: a clean failure with the reason
