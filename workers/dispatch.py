@@ -53,7 +53,8 @@ def _ingest(ctx: WorkerContext, job: Job) -> None:
 
 
 def _train(ctx: WorkerContext, job: Job) -> None:
-    from .training import is_member, run_member, run_parent
+    from .member_jobs import is_member
+    from .training import run_member, run_parent
 
     (run_member if is_member(job) else run_parent)(ctx, job)
 
