@@ -1,5 +1,6 @@
-"""CLI of the server: ``spherelabel serve``, ``spherelabel users …``, ``spherelabel db …`` and
-``spherelabel bench api``. FastAPI, uvicorn and SQLAlchemy are imported inside the handlers."""
+"""CLI of the server: ``spherelabel serve``, ``spherelabel users …``, ``spherelabel db …``,
+``spherelabel storage …`` and ``spherelabel viewer-folders``. FastAPI, uvicorn and SQLAlchemy
+are imported inside the handlers."""
 
 from __future__ import annotations
 
@@ -8,12 +9,12 @@ import getpass
 import secrets
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from spherelabel.errors import ConfigError, SphereLabelError
+from spherelabel.errors import ConfigError
 
 ROLES = ("annotator", "curator", "admin")
 VIEWER_FOLDERS_POLL_S = 2.0
@@ -100,29 +101,6 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     vf.set_defaults(func=_viewer_folders)
 
 
-def register_bench(bench_sub: argparse._SubParsersAction[Any]) -> None:
-    api = bench_sub.add_parser(
-        "api", help="concurrent simulated annotators against a real uvicorn (SQLite, PostgreSQL)"
-    )
-    api.add_argument("--json", dest="json_path", default=None, help="write results here")
-    api.add_argument("--seconds", type=float, default=60.0, help="load duration per database")
-    api.add_argument("--users", type=int, default=20, help="concurrent simulated annotators")
-    api.add_argument("--scans", type=int, default=5, help="scans they share (conflicts happen)")
-    api.add_argument("--server-workers", type=int, default=2, help="uvicorn worker processes")
-    api.add_argument(
-        "--think-ms", type=float, default=500.0, help="mean pause between actions (±50 %%)"
-    )
-    api.add_argument(
-        "--databases", default="sqlite,postgresql", help="comma list of sqlite, postgresql"
-    )
-    api.add_argument(
-        "--pg-url",
-        default="postgresql+psycopg://postgres@127.0.0.1:5432/test",
-        help="PostgreSQL server; a scratch database is created on it and dropped",
-    )
-    api.set_defaults(func=_bench_api)
-
-
 @contextmanager
 def _database() -> Iterator[Any]:
     from server.db.migrate import upgrade
@@ -135,20 +113,6 @@ def _database() -> Iterator[Any]:
         yield db
     finally:
         db.dispose()
-
-
-def _api_errors(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
-    """Service errors (409 name taken, 404 …) become one-line CLI errors (exit 2)."""
-
-    def run(args: argparse.Namespace) -> int:
-        from server.errors import ApiError
-
-        try:
-            return fn(args)
-        except ApiError as exc:
-            raise SphereLabelError(exc.detail) from None
-
-    return run
 
 
 def _viewer_folders(args: argparse.Namespace) -> int:
@@ -197,7 +161,6 @@ def _password(given: str | None) -> tuple[str, bool]:
     return secrets.token_urlsafe(15), True
 
 
-@_api_errors
 def _users_add(args: argparse.Namespace) -> int:
     from pydantic import TypeAdapter, ValidationError
 
@@ -231,7 +194,6 @@ def _users_list(args: argparse.Namespace) -> int:
     return 0
 
 
-@_api_errors
 def _users_token(args: argparse.Namespace) -> int:
     import sqlalchemy as sa
 
@@ -315,18 +277,3 @@ def _db_current(args: argparse.Namespace) -> int:
     finally:
         db.dispose()
     return 0
-
-
-def _bench_api(args: argparse.Namespace) -> int:
-    from server.bench import run_api_benchmark
-
-    return run_api_benchmark(
-        seconds=args.seconds,
-        users=args.users,
-        scans=args.scans,
-        think_ms=args.think_ms,
-        databases=[d.strip() for d in args.databases.split(",") if d.strip()],
-        pg_url=args.pg_url,
-        json_path=args.json_path,
-        server_workers=args.server_workers,
-    )

@@ -1,0 +1,1 @@
+"""Benchmarks: each measures the product against an anchor library in the same run."""
