@@ -112,7 +112,7 @@ def _synthesise(folder: Path, n: int, seed: int) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / f"mangrove_{seed + k:03d}.npz" for k in range(n)]
     todo = [(p, seed + k) for k, p in enumerate(paths) if not p.exists()]
-    with cli_bar("synthesise scans", enabled=sys.stderr.isatty()) as bar:
+    with cli_bar("synthesise scans") as bar:
         if todo:
             with ProcessPoolExecutor(max_workers=min(2, len(todo))) as pool:
                 futures = [pool.submit(_synthesise_one, p, s) for p, s in todo]
