@@ -41,3 +41,13 @@ if command -v npm >/dev/null; then
     (cd frontend && { npm ci --no-audit --no-fund -q || npm install --no-audit --no-fund -q typescript@5; })
   fi
 fi
+
+# numba compiles Stage 1's kernels on first use (about a minute on 2 cores): once here, into the
+# package's __pycache__ (kept across restarts), so a user's first `spherelabel project` runs warm.
+if ! .venv/bin/python -m spherelabel.kernel_cache; then
+  echo "setup: compiling the feature kernels (once, about a minute)"
+  warm=$(mktemp -d)
+  trap 'rm -rf "$warm"' EXIT
+  .venv/bin/spherelabel synth --out "$warm" --step 2 --seed 1 --format ply >/dev/null
+  .venv/bin/spherelabel project "$warm"/*.ply --out "$warm/projected" >/dev/null
+fi

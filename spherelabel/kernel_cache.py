@@ -66,3 +66,22 @@ def check_sources(package: Path) -> bool:
 def ensure_fresh() -> bool:
     """``check_sources`` of this package, once per process."""
     return check_sources(PACKAGE)
+
+
+STAGE1_MODULES = ("covariance", "neighbours", "pixel_kernels", "projection", "search")
+"""Kernel modules a plain ``spherelabel project`` compiles (setup warms these)."""
+
+
+def is_warm(package: Path = PACKAGE) -> bool:
+    """True when the cache holds kernels of every Stage 1 module, compiled from these sources."""
+    folder = package / "__pycache__"
+    try:
+        if (folder / STAMP).read_text() != sources_digest(package):
+            return False
+    except OSError:
+        return False
+    return all(any(folder.glob(f"{name}.*.nbi")) for name in STAGE1_MODULES)
+
+
+if __name__ == "__main__":  # `python -m spherelabel.kernel_cache`: exit 0 when warm (setup asks)
+    raise SystemExit(0 if is_warm() else 1)
