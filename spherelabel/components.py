@@ -8,7 +8,6 @@ the same scan always gives the same colours.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -107,22 +106,35 @@ def fit_mnf(sample: np.ndarray, diffs: np.ndarray, *, ridge: float = 1e-6) -> Li
 
 
 def fit_ica(sample: np.ndarray, *, seed: int, max_iter: int, tol: float) -> LinearTransform:
-    """FastICA (scikit-learn, fixed ``random_state``) with three unit-variance components."""
-    from sklearn.decomposition import FastICA
-    from sklearn.exceptions import ConvergenceWarning
+    """FastICA (Hyvärinen 1999; parallel, logcosh, as scikit-learn's) with three unit-variance
+    components of (M, C) pixel values; ``seed`` fixes the starting rotation.
 
-    ica = FastICA(
-        n_components=N_COMPONENTS,
-        whiten="unit-variance",
-        whiten_solver="eigh",
-        random_state=seed,
-        max_iter=max_iter,
-        tol=tol,
-    )
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConvergenceWarning)
-        ica.fit(sample.astype(np.float64))
-    converged = not any(issubclass(w.category, ConvergenceWarning) for w in caught)
-    matrix = _orient(np.asarray(ica.components_, dtype=np.float64).T)
-    info = {"converged": converged, "n_iter": int(ica.n_iter_)}
-    return LinearTransform(np.asarray(ica.mean_, dtype=np.float64), matrix, info)
+    The data are centred and whitened onto their three leading principal directions, then a
+    rotation ``W`` is iterated to the fixed point of ``W <- E[g(WZ) Z] - E[g'(WZ)] W`` with
+    ``g = tanh``, decorrelated symmetrically after every step, until no row turns by more than
+    ``tol``. Written here rather than imported: scikit-learn's import costs a second of the
+    whole ``spherelabel project`` on its own.
+    """
+    x = sample.astype(np.float64)
+    mean = x.mean(axis=0)
+    vals, vecs = _top_eigen(np.cov(x, rowvar=False), N_COMPONENTS)
+    whiten = vecs / np.sqrt(np.maximum(vals, 1e-12))  # (C, 3): unit variance along each
+    z = (x - mean) @ whiten  # (M, 3)
+    w = _decorrelate(np.random.default_rng(seed).standard_normal((N_COMPONENTS, N_COMPONENTS)))
+    converged, n_iter = False, max_iter
+    for i in range(1, max_iter + 1):
+        g = np.tanh(z @ w.T)  # (M, 3)
+        new = _decorrelate(g.T @ z / len(z) - (1.0 - g**2).mean(axis=0)[:, None] * w)
+        turn = float(np.max(np.abs(np.abs(np.einsum("ij,ij->i", new, w)) - 1.0)))
+        w = new
+        if turn < tol:
+            converged, n_iter = True, i
+            break
+    matrix = _orient(whiten @ w.T)
+    return LinearTransform(mean, matrix, {"converged": converged, "n_iter": n_iter})
+
+
+def _decorrelate(w: np.ndarray) -> np.ndarray:
+    """(W Wᵀ)^(-1/2) W: the orthogonal matrix nearest to ``w`` (symmetric decorrelation)."""
+    s, u = np.linalg.eigh(w @ w.T)
+    return (u / np.sqrt(np.maximum(s, 1e-12))) @ u.T @ w

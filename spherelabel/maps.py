@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from importlib.metadata import version
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -339,9 +340,6 @@ def _manifest(
     feature_params: BaseModel | None,
     source_sha256: str | None,
 ) -> dict[str, Any]:
-    import scipy
-    import sklearn
-
     h, w = projection.grid.shape
     return {
         "format": CUBE_FORMAT,
@@ -373,8 +371,8 @@ def _manifest(
         "software": {
             "spherelabel": __version__,
             "numpy": np.__version__,
-            "scipy": scipy.__version__,
-            "scikit-learn": sklearn.__version__,
+            "scipy": version("scipy"),
+            "scikit-learn": version("scikit-learn"),
         },
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
     }

@@ -24,7 +24,11 @@ with a manifest is complete.
 from __future__ import annotations
 
 import json
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -83,6 +87,14 @@ def _save_json(path: Path, data: dict[str, Any]) -> None:
         fh.write(json.dumps(data, indent=2).encode("utf-8"))
 
 
+def _stack_image(cube: FeatureCube, name: str) -> np.ndarray:
+    return render_stack(cube.stack(name), cube.valid, normalise=resolve(name).is_raw)
+
+
+def _density_image(cube: FeatureCube, projection: Projection) -> np.ndarray:
+    return map_indices(density_map(projection), cube.valid)
+
+
 def write_previews(
     folder: Path,
     cube: FeatureCube,
@@ -91,23 +103,28 @@ def write_previews(
     labels: np.ndarray | None = None,
     palette: np.ndarray | None = None,
 ) -> list[str]:
-    """PNG previews: each stack as RGB panels, each channel with plasma, density, labels."""
+    """PNG previews: each stack as RGB panels, each channel with plasma, density, labels.
+
+    Rendered and encoded on a few threads (numpy and PIL's encoder release the GIL): a 1 M-point
+    scan has ~35 previews, about a second of one core."""
     folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name in cube.manifest["stacks"]:
-        raw = resolve(name).is_raw
-        write_png(folder / f"{name}.png", render_stack(cube.stack(name), cube.valid, normalise=raw))
-        written.append(f"{name}.png")
     plasma = colormap_lut("plasma")
-    maps = {name: cube.channel(name) for name in cube.channels}
-    maps["density"] = density_map(projection)
-    for name, values in maps.items():
-        write_png(folder / f"{name}.png", map_indices(values, cube.valid), palette=plasma)
-        written.append(f"{name}.png")
+    jobs: list[tuple[str, Callable[[], np.ndarray], np.ndarray | None]] = []
+    for name in cube.manifest["stacks"]:
+        jobs.append((name, partial(_stack_image, cube, name), None))
+    for name in (c for c in cube.channels if c != "density"):  # the density map has its own
+        jobs.append((name, partial(map_indices, cube.channel(name), cube.valid), plasma))
+    jobs.append(("density", partial(_density_image, cube, projection), plasma))
     if labels is not None and palette is not None:
-        write_png(folder / "labels.png", render_labels(labels, palette))
-        written.append("labels.png")
-    return written
+        jobs.append(("labels", partial(render_labels, labels, palette), None))
+
+    def write(job: tuple[str, Callable[[], np.ndarray], np.ndarray | None]) -> str:
+        name, render, lut = job
+        write_png(folder / f"{name}.png", render(), palette=lut)
+        return f"{name}.png"
+
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        return list(pool.map(write, jobs))
 
 
 def save_projected(
