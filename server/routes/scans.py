@@ -174,12 +174,25 @@ def list_scans(
     user: ProjectMember,
     session: SessionDep,
     status: ScanStatus | None = None,
+    source_sha256: Annotated[
+        str | None,
+        Query(
+            pattern="^[0-9a-f]{64}$",
+            description="only scans stored from a file with this content (lower-case hex "
+            "SHA-256): a client asks whether the project holds a file before sending it",
+        ),
+    ] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 500,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[ScanRead]:
     """The project's scans with their progress: labelled %, verified %, mean uncertainty."""
     scans = service.list_scans(
-        session, project_id=project_id, status=status, limit=limit, offset=offset
+        session,
+        project_id=project_id,
+        status=status,
+        source_sha256=source_sha256,
+        limit=limit,
+        offset=offset,
     )
     return service.to_reads(session, scans)
 

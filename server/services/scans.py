@@ -327,13 +327,18 @@ def list_scans(
     *,
     project_id: int,
     status: ScanStatus | None = None,
+    source_sha256: str | None = None,
     limit: int = 500,
     offset: int = 0,
 ) -> list[Scan]:
+    """``source_sha256``: only the scans stored from a file of that content (the column is
+    indexed), so a client can skip a file the project holds already."""
     projects_service.get_project(session, project_id=project_id)
     q = sa.select(Scan).where(Scan.project_id == project_id).order_by(Scan.id)
     if status is not None:
         q = q.where(Scan.status == status)
+    if source_sha256 is not None:
+        q = q.where(Scan.source_sha256 == source_sha256)
     return list(session.scalars(q.limit(limit).offset(offset)))
 
 
