@@ -48,7 +48,7 @@ class ClientSettings(BaseSettings):
     def resolved(self, *, server: str | None, token: str | None) -> Credentials:
         """Arguments win, then the environment, then the saved file (its token only for the
         server it was made for)."""
-        saved = self.saved()
+        saved = None if server and token is not None else self.saved()
         url = server or self.server or (saved.server if saved else None) or DEFAULT_SERVER
         if token is None:
             token = self.token

@@ -19,6 +19,7 @@ from ..errors import SphereLabelError
 
 COMMAND_MODULES: list[str] = [
     # one line per module that registers subcommands; keep sorted
+    "client.cli",
     "models.cli",
     "models.experiments_cli",
     "server.cli",
