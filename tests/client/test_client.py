@@ -51,9 +51,9 @@ def test_a_bad_token_a_wrong_url_and_an_unknown_project_are_typed_errors(server:
     with Client(server.url, "not-a-token", policy=FAST) as api, pytest.raises(NotAuthenticated):
         api.projects()
     t0 = time.perf_counter()
-    with Client(f"http://127.0.0.1:{_free_port()}", "x", policy=FAST) as api:
-        with pytest.raises(ServerUnreachable) as err:
-            api.projects()
+    nowhere = Client(f"http://127.0.0.1:{_free_port()}", "x", policy=FAST)
+    with nowhere as api, pytest.raises(ServerUnreachable) as err:
+        api.projects()
     assert time.perf_counter() - t0 < 5 and "no answer from" in str(err.value)
     with server.client() as api, pytest.raises(NotFound) as missing:
         api.project("no-such-project")
@@ -116,7 +116,8 @@ def test_a_large_upload_streams_in_bounded_memory(server: Live, tmp_path: Path) 
         finally:
             tracemalloc.stop()
     assert done.status == "uploaded" and done.scans[0].source_bytes == path.stat().st_size
-    assert peak < 16 * 2**20, f"peak {peak / 2**20:.1f} MiB for a {path.stat().st_size >> 20} MiB file"
+    size_mib = path.stat().st_size >> 20
+    assert peak < 16 * 2**20, f"peak {peak / 2**20:.1f} MiB for a {size_mib} MiB file"
 
 
 @pytest.fixture(scope="module")
@@ -177,9 +178,7 @@ def test_a_cancelled_job_is_job_failed_when_followed(server: Live, ready: ScanRe
         assert api.follow(job.id, check=False).status.value == "cancelled"
 
 
-def test_the_dataset_downloads_to_a_folder(
-    server: Live, ready: ScanRead, tmp_path: Path
-) -> None:
+def test_the_dataset_downloads_to_a_folder(server: Live, ready: ScanRead, tmp_path: Path) -> None:
     with server.client() as api:
         path = api.download_dataset(ready.project_id, tmp_path / "out")
     assert path.parent == tmp_path / "out" and path.suffix == ".zip"
