@@ -14,12 +14,13 @@ import io
 import sys
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
-import httpx
 import numpy as np
 
+from client import Client, ClientError, NotFound, RetryPolicy
 from spherelabel.errors import SphereLabelError
 from spherelabel.progress import cli_bar
 
@@ -28,6 +29,7 @@ from .demo_seeds import seed_mask, seeded_pixels
 if TYPE_CHECKING:
     from .demo import DemoSettings
 
+T = TypeVar("T")
 FINISHED = {"succeeded", "failed", "cancelled"}
 POLL_S = 0.5
 
@@ -41,49 +43,44 @@ def _bar_enabled() -> bool:
 
 
 class DemoClient:
-    """The API at ``base`` (…/api/v1) as the demo user."""
+    """The API at ``base`` (…/api/v1) as the demo user, through ``client.Client``."""
 
     def __init__(self, base: str, user: str, password: str, *, wait_s: float = 120.0) -> None:
-        self.http = httpx.Client(base_url=base, timeout=60)
+        self.api = Client(base, "", policy=RetryPolicy(attempts=3, backoff_s=0.2))
         deadline = time.monotonic() + wait_s
         while True:
             try:
-                if self.http.get("/health").status_code == 200:
-                    break
-            except httpx.TransportError:
+                self.api.health()
+                break
+            except ClientError:  # not up yet (no answer, or 503 while it starts)
                 pass
             if time.monotonic() > deadline:
                 raise DemoError(f"the server at {base} did not come up in {wait_s:.0f} s")
             time.sleep(0.3)
-        reply = self.http.post("/auth/login", data={"username": user, "password": password})
-        self._check(reply, "log in")
-        self.http.headers["Authorization"] = f"Bearer {reply.json()['access_token']}"
+        self._call(lambda: self.api.login(user, password), "log in")
 
     @property
     def token(self) -> str:
-        return str(self.http.headers["Authorization"]).removeprefix("Bearer ")
+        return self.api.token or ""
 
     def close(self) -> None:
-        self.http.close()
+        self.api.close()
 
     @staticmethod
-    def _check(reply: httpx.Response, what: str) -> None:
-        if reply.is_error:
-            raise DemoError(f"could not {what}: HTTP {reply.status_code} {reply.text[:300]}")
+    def _call(fn: Callable[[], T], what: str) -> T:
+        try:
+            return fn()
+        except ClientError as exc:
+            raise DemoError(f"could not {what}: {exc}") from None
 
     def get(self, path: str, **params: Any) -> Any:
-        reply = self.http.get(path, params=params)
-        self._check(reply, f"GET {path}")
-        return reply.json()
+        return self._call(lambda: self.api.get_json(path, **params), f"GET {path}")
 
     def post(self, path: str, body: dict[str, Any]) -> Any:
-        reply = self.http.post(path, json=body)
-        self._check(reply, f"POST {path}")
-        return reply.json()
+        return self._call(lambda: self.api.post_json(path, body), f"POST {path}")
 
     def array(self, path: str) -> np.ndarray:
-        reply = self.http.get(path)
-        self._check(reply, f"GET {path}")
+        reply = self._call(lambda: self.api.request("GET", path), f"GET {path}")
         return np.load(io.BytesIO(reply.content), allow_pickle=False)
 
     # -- project and scans ----------------------------------------------------------------------
@@ -105,9 +102,13 @@ class DemoClient:
             )
             pid = int(made["id"])
         path = f"/projects/{pid}/guideline"
-        current = self.http.get(path)
-        if current.status_code == 200 and not current.json()["markdown"].strip():
-            self._check(self.http.put(path, json={"markdown": guideline}), "set the guideline")
+        try:
+            current = self.api.get_json(path)
+        except NotFound:
+            return pid
+        if not current["markdown"].strip():
+            self._call(lambda: self.api.request("PUT", path, json={"markdown": guideline}),
+                       "set the guideline")  # fmt: skip
         return pid  # a curator's guideline is kept; a server without guidelines is fine too
 
     def import_scans(self, pid: int, files: list[Path]) -> None:
@@ -177,19 +178,13 @@ class DemoClient:
                     truth, void, void_id=void_id, name=s["name"],
                     patches=settings.seed_patches, side=settings.seed_side,
                 )  # fmt: skip
-                png = io.BytesIO()
-                _write_png(mask, png)
-                reply = self.http.put(
-                    f"/scans/{s['id']}/labels",
-                    headers={"If-Match": '"0"'},
-                    files={"mask": ("seed.png", png.getvalue(), "image/png")},
-                    data={
-                        "source": "seed",
-                        "message": f"demo seed: {seeded_pixels(mask, void)} pixels "
-                        f"({settings.seed_patches} patches per class)",
-                    },
+                message = (
+                    f"demo seed: {seeded_pixels(mask, void)} pixels "
+                    f"({settings.seed_patches} patches per class)"
                 )
-                self._check(reply, f"save the seed labels of {s['name']}")
+                save = partial(self.api.save_labels, s["id"], mask, base=0, source="seed",
+                               message=message)  # fmt: skip
+                self._call(save, f"save the seed labels of {s['name']}")
                 bar((k + 1) / len(todo), s["name"])
         return len(todo)
 
@@ -253,9 +248,3 @@ class DemoClient:
 
     def review_count(self, pid: int) -> int:
         return len(self.get("/review", project_id=pid, status="open", limit=1000))
-
-
-def _write_png(mask: np.ndarray, out: io.BytesIO) -> None:
-    from PIL import Image
-
-    Image.fromarray(mask, mode="L").save(out, format="PNG")
