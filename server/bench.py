@@ -3,12 +3,13 @@
 Per database (SQLite file, PostgreSQL scratch database): prepare a project with ``scans`` ready
 scans at the paper's 540 × 1440 grid (synthetic feature cubes, previews, a prediction and a review
 queue — ingest itself is not measured), start ``uvicorn server.app:create_app`` as a subprocess,
-then let ``users`` httpx clients, each in its own process with its own API token, fetch layer
-PNGs, save masks (GET current → paint a rectangle → PUT with If-Match, retrying on 409) and list
-the review queue for ``seconds``. At the end the version chain of every scan is verified:
-versions 1..N without gaps, each the child of the previous one, and every acknowledged save
-present with the exact mask that was sent. Anchor (same run): the same PNG files served by
-Starlette's StaticFiles under uvicorn with no database and no auth, to the same kind of clients.
+then let ``users`` clients (``client.Client``, no retries), each in its own process with its
+own API token, fetch layer PNGs, save masks (GET current → paint a rectangle → PUT with
+If-Match, retrying on 409) and list the review queue for ``seconds``. At the end the version
+chain of every scan is verified: versions 1..N without gaps, each the child of the previous one,
+and every acknowledged save present with the exact mask that was sent. Anchor (same run): the
+same PNG files served by Starlette's StaticFiles under uvicorn with no database and no auth, to
+the same kind of clients.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The load of ``spherelabel bench api``: simulated annotators (an httpx client per process) and
-the verification of every scan's label-version chain afterwards."""
+"""The load of ``spherelabel bench api``: simulated annotators (a ``client.Client`` per process)
+and the verification of every scan's label-version chain afterwards."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .bench_data import GRID, png_bytes
+from .bench_data import GRID
 
 LAYERS = ["IRZ", "N3", "CAP", "intensity", "mutual_info", "pseudo_label"]
 
@@ -41,44 +41,38 @@ def mask_sha(mask: np.ndarray) -> str:
 
 
 def _timed(log: ClientLog, route: str, fn: Any, *args: Any, **kwargs: Any) -> Any:
+    """``fn``'s result, or the client's error (a 409 is the caller's to count; any other error
+    is logged and the run goes on)."""
+    from client import ClientError, VersionConflict
+
     t0 = time.perf_counter()
     try:
         r = fn(*args, **kwargs)
-    except Exception as exc:  # a dropped connection counts as an error, the run goes on
-        log.records.append(Record(route, (time.perf_counter() - t0) * 1000, 599))
-        log.errors.append(f"{route}: {type(exc).__name__}: {exc}")
-        return None
-    log.records.append(Record(route, (time.perf_counter() - t0) * 1000, r.status_code))
+    except ClientError as exc:  # an error answer (its status) or none (599)
+        log.records.append(Record(route, (time.perf_counter() - t0) * 1000, exc.status or 599))
+        if not isinstance(exc, VersionConflict):
+            log.errors.append(f"{route}: {type(exc).__name__}: {exc}"[:300])
+        return exc
+    log.records.append(Record(route, (time.perf_counter() - t0) * 1000, 200))
     return r
 
 
 def _save_once(client: Any, log: ClientLog, rng: random.Random, scan_id: int) -> None:
-    from PIL import Image
+    from client import LabelMask, SavedLabels, VersionConflict
 
     for _ in range(5):  # on 409: reload, re-apply the stroke, save again
-        got = _timed(log, "label_get", client.get, f"/api/v1/scans/{scan_id}/labels")
-        if got is None or got.status_code != 200:
+        got = _timed(log, "label_get", client.labels, scan_id)
+        if not isinstance(got, LabelMask):
             return
-        mask = np.array(Image.open(io.BytesIO(got.content)))
+        mask = got.mask.copy()
         r0, c0 = rng.randrange(0, GRID[0] - 40), rng.randrange(0, GRID[1] - 80)
         mask[r0 : r0 + rng.randrange(5, 40), c0 : c0 + rng.randrange(5, 80)] = rng.randrange(1, 6)
-        body = png_bytes(mask)
-        put = _timed(
-            log,
-            "label_save",
-            client.put,
-            f"/api/v1/scans/{scan_id}/labels",
-            files={"mask": ("mask.png", body, "image/png")},
-            data={"tool": "brush", "active_seconds": "1.5"},
-            headers={"If-Match": got.headers["etag"]},
-        )
-        if put is None:
+        put = _timed(log, "label_save", client.save_labels, scan_id, mask, base=got,
+                     tool="brush", active_seconds=1.5)  # fmt: skip
+        if isinstance(put, SavedLabels):
+            log.saves.append((scan_id, put.version.version, mask_sha(mask)))
             return
-        if put.status_code == 200:
-            log.saves.append((scan_id, int(put.json()["version"]), mask_sha(mask)))
-            return
-        if put.status_code != 409:
-            log.errors.append(f"label_save {put.status_code}: {put.text[:200]}")
+        if not isinstance(put, VersionConflict):
             return
         log.conflicts += 1
 
@@ -103,30 +97,25 @@ def _annotator(
     think_s: float,
     seed: int,
 ) -> ClientLog:
-    import httpx
+    from client import NO_RETRY, Client
 
     log = ClientLog()
     rng = random.Random(seed)
     scan_ids = ctx["scan_ids"]
-    with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=30) as c:
+    with Client(base, token, policy=NO_RETRY, timeout=30) as c:  # a retry would hide an error
         for sid in scan_ids:  # warm-up (untimed): every layer once, as a browser would
             for name in LAYERS:
-                c.get(f"/api/v1/scans/{sid}/layers/{name}.png")
+                c.layer(sid, f"{name}.png")
         deadline = _warm_then_wait(ready, rng, think_s) + seconds
         while time.perf_counter() < deadline:
             sid = rng.choice(scan_ids)
             pick = rng.random()
             if pick < 0.6:
-                name = rng.choice(LAYERS)
-                r = _timed(log, "layer_png", c.get, f"/api/v1/scans/{sid}/layers/{name}.png")
+                _timed(log, "layer_png", c.layer, sid, f"{rng.choice(LAYERS)}.png")
             elif pick < 0.8:
                 _save_once(c, log, rng, sid)
-                r = None
             else:
-                params = {"project_id": ctx["project_id"], "status": "open", "limit": 50}
-                r = _timed(log, "review_queue", c.get, "/api/v1/review", params=params)
-            if r is not None and r.status_code >= 400:
-                log.errors.append(f"{r.request.url.path} {r.status_code}: {r.text[:200]}")
+                _timed(log, "review_queue", c.review, ctx["project_id"], status="open", limit=50)
             time.sleep(think_s * rng.uniform(0.5, 1.5))
     return log
 
@@ -198,8 +187,9 @@ def run_clients(kind: str, jobs: list[dict[str, Any]]) -> tuple[list[ClientLog],
 
 def verify(base: str, token: str, scan_ids: list[int], logs: list[ClientLog]) -> dict[str, int]:
     """Lost updates: acknowledged saves missing from the chain or with other content; gaps."""
-    import httpx
     from PIL import Image
+
+    from client import Client, NotFound
 
     acked: dict[int, dict[int, str]] = defaultdict(dict)
     duplicate_acks = 0
@@ -208,26 +198,22 @@ def verify(base: str, token: str, scan_ids: list[int], logs: list[ClientLog]) ->
             duplicate_acks += version in acked[sid]
             acked[sid][version] = sha
     lost = chain_breaks = checked = 0
-    with httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=60) as c:
+    with Client(base, token, timeout=60) as c:
         for sid in scan_ids:
-            rows = []
-            for offset in range(0, 10**6, 1000):
-                page = c.get(
-                    f"/api/v1/scans/{sid}/labels/versions", params={"limit": 1000, "offset": offset}
-                ).json()
-                rows += page
-                if len(page) < 1000:
-                    break
-            versions = sorted(r["version"] for r in rows)
+            rows = c.label_versions(sid)
+            versions = sorted(r.version for r in rows)
             chain_breaks += versions != list(range(1, len(versions) + 1))
             chain_breaks += sum(
-                1 for r in rows if r["version"] > 1 and r["parent_version"] != r["version"] - 1
+                1 for r in rows if r.version > 1 and r.parent_version != r.version - 1
             )
             for version, sha in acked[sid].items():
-                r = c.get(f"/api/v1/scans/{sid}/labels/versions/{version}/mask.png")
                 checked += 1
-                got = np.array(Image.open(io.BytesIO(r.content))) if r.status_code == 200 else None
-                lost += got is None or mask_sha(got) != sha
+                try:
+                    png = c.request("GET", f"/scans/{sid}/labels/versions/{version}/mask.png")
+                except NotFound:
+                    lost += 1
+                    continue
+                lost += mask_sha(np.array(Image.open(io.BytesIO(png.content)))) != sha
             lost += len(versions) - len(acked[sid])  # a version nobody was told about
     return {
         "lost_updates": lost + duplicate_acks,
