@@ -14,15 +14,60 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
+import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from statistics import median
 from typing import Any
 
 GOALS = {"second_run_s": 5.0, "throughput_vs_curl": 0.8}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def _server(data: Path, secret: str, log: Path) -> Iterator[str]:
+    """``uvicorn server.app:create_app`` (one process, SQLite in ``data``) on loopback; its URL."""
+    from .api import Client
+    from .errors import ClientError
+
+    env = {**os.environ, "SPHERELABEL_DATA_DIR": str(data), "SPHERELABEL_SECRET_KEY": secret}
+    env.pop("SPHERELABEL_DATABASE_URL", None)  # the default: SQLite in the data dir
+    port = _free_port()
+    argv = [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
+            "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]  # fmt: skip
+    with log.open("ab") as out:
+        proc = subprocess.Popen(argv, env=env, stdout=out, stderr=out, start_new_session=True)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        with Client(base, "") as probe:
+            while True:
+                try:
+                    probe.health()
+                    break
+                except ClientError:
+                    if proc.poll() is not None or time.monotonic() > deadline:
+                        raise RuntimeError(f"the server did not start (see {log})") from None
+                    time.sleep(0.2)
+        yield base
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
 
 
 def _synth(folder: Path, scans: int, step: float) -> list[Path]:
@@ -60,10 +105,7 @@ def _client_run(api: Any, project_id: int, files: list[Path]) -> tuple[float, li
     return time.perf_counter() - t0, done
 
 
-def run_upload_benchmark(
-    *, scans: int, step: float, reps: int, json_path: str | None, keep: bool = False
-) -> int:
-    from server.bench import _free_port, _start, _stop, _wait_http
+def run_upload_benchmark(*, scans: int, step: float, reps: int, json_path: str | None) -> int:
     from spherelabel.bench.report import markdown_table, write_results
 
     from .api import Client
@@ -78,15 +120,7 @@ def run_upload_benchmark(
         total = sum(sizes)
         secret = secrets.token_urlsafe(24)
         data = work / "data"
-        env = {**os.environ, "SPHERELABEL_DATA_DIR": str(data), "SPHERELABEL_SECRET_KEY": secret}
-        env.pop("SPHERELABEL_DATABASE_URL", None)  # the default: SQLite in the data dir
-        port = _free_port()
-        argv = [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
-                "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]  # fmt: skip
-        proc = _start(argv, env, work / "server.log")
-        base = f"http://127.0.0.1:{port}"
-        try:
-            _wait_http(f"{base}/api/v1/health", proc)
+        with _server(data, secret, work / "server.log") as base:
             token = _curator_token(data, secret)
             with Client(base, token) as api:
                 first_project = api.create_project({"name": "campaign"}).id
@@ -98,11 +132,8 @@ def run_upload_benchmark(
                     curl_s.append(_curl(base, token, pid, files))
                     pid = api.create_project({"name": f"client-{rep}"}).id
                     client_s.append(_client_run(api, pid, files)[0])
-        finally:
-            _stop(proc)
     finally:
-        if not keep:
-            shutil.rmtree(work, ignore_errors=True)
+        shutil.rmtree(work, ignore_errors=True)
     mb = total / 1e6
     curl_mbs, client_mbs = mb / median(curl_s), mb / median(client_s)
     results: dict[str, Any] = {

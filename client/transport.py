@@ -96,7 +96,7 @@ def raise_for(response: httpx.Response, what: str) -> None:
         cls = NotFound
     elif status == 409:
         cls = VersionConflict if "current_version" in body else Conflict
-    elif status < 500:
+    elif status < 500 and status != 429:
         cls = Refused
     else:
         cls = ServerFault

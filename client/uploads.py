@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -38,6 +39,12 @@ def file_sha256(path: Path, progress: ProgressFn = no_progress) -> str:
             done += len(chunk)
             progress(done / size, "hashing")
     return digest.hexdigest()
+
+
+def check_content(client: Client, project_id: int, path: Path) -> tuple[str, list[ScanRead]]:
+    """The file's SHA-256 and the project's scans stored from that content (none: send it)."""
+    sha = file_sha256(path)
+    return sha, client.scans(project_id, source_sha256=sha)
 
 
 def _chunks(path: Path, progress: ProgressFn) -> Iterator[bytes]:
@@ -72,14 +79,16 @@ def upload_file(
     import_labels: bool = True,
     scanner_position: Sequence[float] | None = None,
     skip_existing: bool = True,
+    checked: tuple[str, list[ScanRead]] | None = None,
     progress: ProgressFn = no_progress,
 ) -> Uploaded:
     """Send one file as the raw request body; its scans (queued for ingest). With
-    ``skip_existing``, a file whose content the project holds is not sent (``skipped``)."""
+    ``skip_existing``, a file whose content the project holds is not sent (``skipped``);
+    ``checked``: what ``check_content`` found already."""
     size = path.stat().st_size
-    sha = file_sha256(path) if skip_existing else ""
+    sha = ""
     if skip_existing:
-        held = client.scans(project_id, source_sha256=sha)
+        sha, held = checked or check_content(client, project_id, path)
         if held:
             return Uploaded(path, size, "skipped", sha, held)
     params: dict[str, str] = {"filename": path.name, "import_labels": str(import_labels).lower()}
@@ -131,22 +140,38 @@ def upload_batch(
     token raises after recording it. ``on_file(index, path)`` gives the file's progress
     callback; ``on_done`` sees each outcome."""
     out: list[Uploaded] = []
-    for index, path in enumerate(paths):
-        progress = on_file(index, path) if on_file else no_progress
-        try:
-            done = upload_file(client, project_id, path, import_labels=import_labels,
-                               skip_existing=skip_existing, progress=progress)  # fmt: skip
-        except OSError as exc:
-            done = Uploaded(path, 0, "refused", error=f"{path}: cannot read ({exc.strerror})")
-        except FATAL:
-            raise
-        except Refused as exc:
-            done = Uploaded(path, path.stat().st_size, "refused", error=_reason(exc))
-        except ClientError as exc:
-            done = Uploaded(path, path.stat().st_size, "failed", error=_reason(exc))
-        out.append(done)
-        if on_done:
-            on_done(done)
+    with ThreadPoolExecutor(max_workers=1) as pool:  # the next file is hashed while one is sent
+
+        def ahead(index: int) -> Future[tuple[str, list[ScanRead]]] | None:
+            if not skip_existing or index >= len(paths):
+                return None
+            return pool.submit(check_content, client, project_id, paths[index])
+
+        sent: dict[str, list[ScanRead]] = {}  # content uploaded by this batch (copies in it)
+        following = ahead(0)
+        for index, path in enumerate(paths):
+            current, following = following, ahead(index + 1)
+            progress = on_file(index, path) if on_file else no_progress
+            try:
+                checked = current.result() if current else None
+                if checked is not None and checked[0] in sent:
+                    checked = (checked[0], sent[checked[0]])
+                done = upload_file(client, project_id, path, import_labels=import_labels,
+                                   skip_existing=skip_existing, progress=progress,
+                                   checked=checked)  # fmt: skip
+                if done.status == "uploaded":
+                    sent[done.sha256] = done.scans
+            except OSError as exc:
+                done = Uploaded(path, 0, "refused", error=f"{path}: cannot read ({exc.strerror})")
+            except FATAL:
+                raise
+            except Refused as exc:
+                done = Uploaded(path, path.stat().st_size, "refused", error=_reason(exc))
+            except ClientError as exc:
+                done = Uploaded(path, path.stat().st_size, "failed", error=_reason(exc))
+            out.append(done)
+            if on_done:
+                on_done(done)
     return out
 
 

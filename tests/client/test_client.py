@@ -88,6 +88,18 @@ def test_a_batch_goes_on_past_a_refused_file(
     assert "/" not in done[1].error.split("broken.ply")[0]  # no server path in the reason
 
 
+def test_a_copy_in_the_same_batch_is_sent_once(
+    server: Live, scan_files: list[Path], tmp_path: Path
+) -> None:
+    copy = tmp_path / "same-content.ply"
+    copy.write_bytes(scan_files[0].read_bytes())
+    pid = server.project()
+    with server.client() as api:
+        done = upload_batch(api, pid, [scan_files[0], copy, scan_files[1]])
+        assert [d.status for d in done] == ["uploaded", "skipped", "uploaded"]
+        assert done[1].scans == done[0].scans and len(api.scans(pid)) == 2
+
+
 def _big_ply(path: Path, points: int) -> Path:
     """A binary PLY of ``points`` random points, written in pieces (little memory here)."""
     rng = np.random.default_rng(0)

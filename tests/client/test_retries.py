@@ -14,7 +14,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import httpx
 import pytest
 
-from client import Client, Refused, RetryPolicy, ServerUnreachable
+from client import Client, RetryPolicy, ServerFault, ServerUnreachable
 from client.transport import retry_after_s
 
 QUICK = RetryPolicy(attempts=4, backoff_s=0.05, max_wait_s=5.0)
@@ -87,7 +87,7 @@ def test_503_with_retry_after_is_waited_for_then_retried(scripted: Scripted) -> 
 def test_a_retry_after_beyond_the_patience_is_not_waited_for(scripted: Scripted) -> None:
     scripted.script[:] = [(429, 3600)]
     t0 = time.perf_counter()
-    with Client(scripted.url, "t", policy=QUICK) as api, pytest.raises(Refused) as err:
+    with Client(scripted.url, "t", policy=QUICK) as api, pytest.raises(ServerFault) as err:
         api.projects()
     assert time.perf_counter() - t0 < 2 and err.value.status == 429
     assert len(scripted.seen) == 1
