@@ -1,6 +1,7 @@
 """Where the client finds its server and token: arguments, then ``SPHERELABEL_SERVER`` /
-``SPHERELABEL_TOKEN``, then the credentials file ``spherelabel remote login`` writes
-(``SPHERELABEL_CREDENTIALS``, default ``~/.config/spherelabel/credentials.json``, mode 0600)."""
+``SPHERELABEL_TOKEN`` (environment or ``.env``, as the server's settings), then the credentials
+file ``spherelabel remote login`` writes (``SPHERELABEL_CREDENTIALS``, default
+``~/.config/spherelabel/credentials.json``, mode 0600)."""
 
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ class Credentials(BaseModel):
 
 
 class ClientSettings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="SPHERELABEL_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="SPHERELABEL_", env_file=".env", extra="ignore")
 
     server: str | None = None
     token: str | None = None

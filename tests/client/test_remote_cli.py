@@ -124,3 +124,22 @@ def test_jobs_follow_and_export(
     code, _, err = _run(["remote", "train", "--project", _name(env, pid), "--option", "lr=-1"],
                         capsys)  # fmt: skip
     assert code == 2 and err.count("\n") == 1 and "lr" in err, err
+
+
+def test_train_queues_the_job_it_was_asked_for_and_a_cancelled_job_exits_1(
+    env: Live, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pid = env.project()
+    args = ["remote", "train", "--project", str(pid), "--epochs", "2", "--member-names",
+            "unet_tiny,unet_tiny", "--option", "promote=always", "--no-follow"]  # fmt: skip
+    code, out, err = _run(args, capsys)
+    assert code == 0, err
+    job_id = int(out.split("train job ")[1].split()[0])
+    with Client(env.url, env.token, policy=FAST) as api:
+        job = api.job(job_id)
+        assert job.type.value == "train" and job.payload["epochs"] == 2
+        assert job.payload["options"]["member_names"] == ["unet_tiny", "unet_tiny"]
+        assert job.payload["options"]["promote"] == "always"
+        api.cancel(job_id)
+    code, out, err = _run(["remote", "jobs", "follow", str(job_id)], capsys)
+    assert code == 1 and "cancelled" in err and err.count("\n") == 1, err
