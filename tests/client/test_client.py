@@ -209,13 +209,19 @@ def test_labelled_clouds_export_through_a_job(
             mask = base.mask.copy()
             mask[30:40, 0:60] = 1
             api.save_labels(ready.id, mask, base=base)
-        job = api.submit({"type": "export", "payload": {"scan_ids": [ready.id], "format": "ply"}})
-        worker = threading.Timer(0.2, server.run_job, args=(job.id,))
+        worker = threading.Thread(target=_run_next_export, args=(server, ready.project_id))
         worker.start()
-        done = api.follow(job.id)
+        files = api.export_clouds([ready.id], tmp_path, fmt="ply")
         worker.join()
-        files = [
-            api.download(f"/jobs/{job.id}/files/{f['name']}", tmp_path, name=f["name"])
-            for f in done.result["files"]
-        ]
     assert any(f.suffix == ".ply" and f.stat().st_size > 1000 for f in files)
+
+
+def _run_next_export(server: Live, project_id: int) -> None:
+    """Wait for the export job the client queues, then run it as a worker would."""
+    with server.client() as api:
+        for _ in range(200):
+            queued = api.jobs(type="export", status="queued", project_id=project_id)
+            if queued:
+                server.run_job(queued[0].id)
+                return
+            time.sleep(0.05)
