@@ -8,6 +8,8 @@ import io
 import json
 import shutil
 import stat
+import threading
+import time
 import zipfile
 from pathlib import Path
 
@@ -143,3 +145,28 @@ def test_train_queues_the_job_it_was_asked_for_and_a_cancelled_job_exits_1(
         api.cancel(job_id)
     code, out, err = _run(["remote", "jobs", "follow", str(job_id)], capsys)
     assert code == 1 and "cancelled" in err and err.count("\n") == 1, err
+
+
+def test_upload_wait_follows_the_ingest_jobs(
+    env: Live, scan_files: list[Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    pid = env.project()
+    stop = threading.Event()
+
+    def worker() -> None:  # runs the ingest jobs the upload queues, as a consumer would
+        with env.client() as api:
+            while not stop.is_set():
+                for job in api.jobs(type="ingest", status="queued", project_id=pid):
+                    env.run_job(job.id)
+                time.sleep(0.05)
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    try:
+        code, out, err = _run(["remote", "upload", str(scan_files[2]), "--project", str(pid),
+                               "--wait"], capsys)  # fmt: skip
+    finally:
+        stop.set()
+        thread.join()
+    assert code == 0, err
+    assert "1 uploaded" in out and "(ingest) succeeded" in out, out
