@@ -18,10 +18,12 @@ from typing import TYPE_CHECKING
 from spherelabel.errors import ConfigError
 from spherelabel.progress import ProgressFn, cli_bar
 
-from .uploads import Uploaded, scan_files, upload_batch
+from .uploads import FATAL, Uploaded, scan_files, upload_batch
 
 if TYPE_CHECKING:
     from .api import Client
+
+STATUSES = ("uploaded", "skipped", "refused", "failed")
 
 
 def _suffixes() -> set[str]:
@@ -31,7 +33,7 @@ def _suffixes() -> set[str]:
 
 
 def run_upload(api: Client, args: argparse.Namespace, *, bar: bool) -> int:
-    from .cli import follow_and_report, table
+    from .cli import follow_and_report
 
     missing = [p for p in args.paths if not p.exists()]
     if missing:
@@ -53,28 +55,43 @@ def run_upload(api: Client, args: argparse.Namespace, *, bar: bool) -> int:
 
             return report
 
+        results: list[Uploaded] = []
+
         def on_done(done: Uploaded) -> None:
+            results.append(done)
             if done.error:
                 print(f"spherelabel remote upload: {done.path}: {done.error}", file=sys.stderr)
 
-        results = upload_batch(
-            api, project.id, files, import_labels=not args.no_labels,
-            skip_existing=not args.force, on_file=on_file, on_done=on_done,
-        )  # fmt: skip
-    elapsed = time.perf_counter() - t0
-    rows = [
-        [str(r.path), r.bytes, r.status, ",".join(str(s.id) for s in r.scans) or "-",
-         r.error[:60] if r.error else ", ".join(s.name for s in r.scans)[:60]]
-        for r in results
-    ]  # fmt: skip
-    print(table(["file", "bytes", "status", "scan ids", "scans / reason"], rows))
-    counts = {k: sum(r.status == k for r in results) for k in ("uploaded", "skipped", "refused",
-                                                                "failed")}  # fmt: skip
-    sent = sum(r.bytes for r in results if r.status == "uploaded")
-    print(", ".join(f"{v} {k}" for k, v in counts.items()) + f"; {sent:,} bytes sent in "
-          f"{elapsed:.1f} s")  # fmt: skip
+        try:
+            upload_batch(
+                api, project.id, files, import_labels=not args.no_labels,
+                skip_existing=not args.force, on_file=on_file, on_done=on_done,
+            )  # fmt: skip
+        except FATAL:
+            if results:  # what was done before the batch had to stop (a rerun skips it)
+                print(_summary(results, time.perf_counter() - t0))
+            raise
+    print(_summary(results, time.perf_counter() - t0))
+    counts = {k: sum(r.status == k for r in results) for k in STATUSES}
     code = 2 if counts["refused"] else 1 if counts["failed"] else 0
     if args.wait:
         for job_id in [s.ingest_job_id for r in results for s in r.scans if s.ingest_job_id]:
             code = max(code, follow_and_report(api, job_id, f"ingest (job {job_id})"))
     return code
+
+
+def _summary(results: list[Uploaded], elapsed: float) -> str:
+    from .cli import table
+
+    rows = [
+        [str(r.path), r.bytes, r.status, ",".join(str(s.id) for s in r.scans) or "-",
+         r.error[:60] if r.error else ", ".join(s.name for s in r.scans)[:60]]
+        for r in results
+    ]  # fmt: skip
+    counts = {k: sum(r.status == k for r in results) for k in STATUSES}
+    sent = sum(r.bytes for r in results if r.status == "uploaded")
+    done = ", ".join(f"{v} {k}" for k, v in counts.items())
+    return (
+        table(["file", "bytes", "status", "scan ids", "scans / reason"], rows)
+        + f"\n{done}; {sent:,} bytes sent in {elapsed:.1f} s"
+    )
