@@ -10,6 +10,7 @@ import time
 from collections.abc import Iterator
 from email.utils import formatdate
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
 
 import httpx
 import pytest
@@ -115,3 +116,19 @@ def test_retry_after_reads_seconds_and_http_dates() -> None:
     later = retry_after_s(reply(formatdate(time.time() + 30, usegmt=True)))
     assert later is not None and 25 <= later <= 31
     assert retry_after_s(reply("soon")) is None
+
+
+def test_an_upload_dropped_while_sending_asks_by_content_before_sending_again(
+    scripted: Scripted, tmp_path: Path
+) -> None:
+    from client import upload_file
+
+    scripted.script[:] = [(200, None), ("drop",), (200, None), (200, None)]
+    path = tmp_path / "plot.ply"
+    path.write_bytes(b"x" * 3_000_000)
+    with Client(scripted.url, "t", policy=QUICK) as api:
+        done = upload_file(api, 1, path)
+    assert done.status == "uploaded"
+    asked = "GET /api/v1/projects/1/scans?source_sha256=" + done.sha256 + "&limit=500&offset=0"
+    sent = "POST /api/v1/projects/1/scans?filename=plot.ply&import_labels=true"
+    assert scripted.seen == [asked, sent, asked, sent]
