@@ -13,8 +13,9 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
+from client import cli as client_cli
 from experiments.cli import bench as product_bench
-from experiments.cli import frontend_bench, pose_bench, stage1_bench
+from experiments.cli import frontend_bench, pose_bench, stage1_bench, upload_bench
 from experiments.cli import simulate as simulate_cli
 from models import cli as models_cli
 from server import cli as server_cli
@@ -36,6 +37,7 @@ COMMANDS: tuple[Register, ...] = (
     models_cli.register,
     server_cli.register,
     workers_cli.register,
+    client_cli.register,
     simulate_cli.register,
     report_project.register,
     demo.register,
@@ -46,6 +48,7 @@ BENCHMARKS: tuple[Register, ...] = (
     frontend_bench.register_bench,
     pose_bench.register_bench,
     stage1_bench.register_bench,
+    upload_bench.register_bench,
 )
 
 

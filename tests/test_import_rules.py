@@ -6,9 +6,12 @@ imports inside functions included), and the core's first rule also in a fresh in
     models       the ensemble: the core and the contracts; no HTTP, DB or queue
     server       the API: never torch, models or workers
     workers      models, the core, contracts, the server's db/storage/services — never its routes
+    client       the API for scripts: the core, contracts, the server's schemas; no web framework,
+                 DB session or torch
     experiments  the lab bench: may import the product, not the shell
     app          the console script's shell: may import everything
-The product (spherelabel, contracts, models, server, workers) never imports experiments or app.
+The product (spherelabel, contracts, models, server, workers, client) never imports experiments
+or app.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PRODUCT = ("spherelabel", "contracts", "models", "server", "workers")
+PRODUCT = ("spherelabel", "contracts", "models", "server", "workers", "client")
 PACKAGES = (*PRODUCT, "experiments", "app")
 TORCH = ("torch", "torchvision", "segmentation_models_pytorch", "timm")
 WEB_DB_QUEUE = ("fastapi", "starlette", "uvicorn", "sqlalchemy", "alembic", "huey")
@@ -36,6 +39,10 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
     "models": ("server", "workers", *SHELL, *WEB_DB_QUEUE),
     "server": ("models", "workers", *SHELL, *TORCH),
     "workers": ("server.routes", "server.app", *SHELL),
+    "client": (
+        "models", "workers", "server.routes", "server.app", "server.services", *SHELL, *TORCH,
+        "fastapi", "starlette", "uvicorn", "huey",
+    ),
     "experiments": ("app",),
     "app": (),
 }  # fmt: skip
