@@ -56,6 +56,7 @@ from .db import Prediction as PredictionRow
 from .db.session import Database
 from .services.labels import load_mask
 from .settings import Settings, get_settings
+from .source_files import link_source, read_source_scan
 from .storage import Storage
 
 
@@ -324,20 +325,16 @@ class ProjectSource:
         """The stored scan file's points (checked against pixel.npy); None when unreadable."""
         if not self.read_points:
             return None
-        from spherelabel.io import read_scans
-
         row = next(r for r in self._rows if r.name == record.name)
-        link = self._work / f"source{row.id}" / row.source_name
-        if not link.exists():
-            link.parent.mkdir(parents=True, exist_ok=True)
-            os.symlink(self.storage.path(row.source_sha256), link)  # readers look at the suffix
+        link = link_source(
+            self.storage, row.source_sha256, self._work / f"source{row.id}", row.source_name
+        )
         try:
-            scans = read_scans(link, fmt=row.source_format, schema=self._schema)
+            scan = read_source_scan(
+                link, fmt=row.source_format, index=row.source_index, schema=self._schema
+            )
         except SphereLabelError:
             return None
-        if row.source_index >= len(scans):
-            return None
-        scan = scans[row.source_index]
         pixel = record.projected.pixel
         if len(scan) != len(pixel):
             return None

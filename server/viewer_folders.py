@@ -21,6 +21,7 @@ import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
 from spherelabel.errors import ConfigError
+from spherelabel.projected import MANIFEST
 
 from .db import ModelStatus, ModelVersion, Prediction, Project, Scan, ScanStatus
 from .db.session import Database
@@ -30,7 +31,6 @@ from .settings import Settings
 from .storage import Storage
 
 UNCERTAINTY = ("mutual_info", "entropy", "expected_entropy", "confidence")
-MANIFEST = "manifest.json"
 
 
 def _link(target: Path, link: Path) -> None:

@@ -48,10 +48,19 @@ from .stacks import resolve
 if TYPE_CHECKING:
     from .features import PointFeatures
 
+# The folder's file names (also the names of a scan's artefacts in the server's storage).
 MANIFEST = "manifest.json"
-ARRAYS = ("cube", "winner", "pixel", "density", "range")
+CUBE = "cube.npy"
+WINNER = "winner.npy"
+PIXEL = "pixel.npy"
+DENSITY = "density.npy"
+RANGE = "range.npy"
 POINT_FEATURES = "point_features.npy"
+LABELS = "labels.png"
 SCHEMA_FILE = "schema.json"
+CORRELATION = "correlation.json"
+ARRAYS = {"cube": CUBE, "winner": WINNER, "pixel": PIXEL, "density": DENSITY, "range": RANGE}
+"""``ProjectedScan`` attribute -> file: the arrays every folder holds."""
 POINT_FEATURE_COLUMNS = ("nx", "ny", "nz", "l1", "l2", "l3", "neighbor_count", "radius")
 
 
@@ -105,8 +114,8 @@ def write_previews(
         write_png(folder / f"{name}.png", map_indices(values, cube.valid), palette=plasma)
         written.append(f"{name}.png")
     if labels is not None and palette is not None:
-        write_png(folder / "labels.png", render_labels(labels, palette))
-        written.append("labels.png")
+        write_png(folder / LABELS, render_labels(labels, palette))
+        written.append(LABELS)
     return written
 
 
@@ -144,8 +153,8 @@ def save_projected(
     }
     files: dict[str, Any] = {}
     for name, array in arrays.items():
-        _save_npy(folder / f"{name}.npy", array)
-        files[f"{name}.npy"] = {"shape": list(array.shape), "dtype": str(array.dtype)}
+        _save_npy(folder / ARRAYS[name], array)
+        files[ARRAYS[name]] = {"shape": list(array.shape), "dtype": str(array.dtype)}
     if point_features is not None:
         table = np.column_stack(
             [
@@ -164,16 +173,16 @@ def save_projected(
     if labels is not None:
         if labels.shape != projection.winner.shape or labels.dtype != np.uint8:
             raise ScanReadError(f"label mask must be {projection.winner.shape} uint8")
-        write_png(folder / "labels.png", labels)
-        files["labels.png"] = {"shape": list(labels.shape), "dtype": "uint8"}
+        write_png(folder / LABELS, labels)
+        files[LABELS] = {"shape": list(labels.shape), "dtype": "uint8"}
     extra: dict[str, Any] = {}
     if schema is not None:
         extra["class_schema"] = schema.model_dump(mode="json")
         _save_json(folder / SCHEMA_FILE, extra["class_schema"])
         files[SCHEMA_FILE] = {}
     corr = correlation(cube)
-    _save_json(folder / "correlation.json", {"channels": cube.channels, "matrix": corr.tolist()})
-    files["correlation.json"] = {}
+    _save_json(folder / CORRELATION, {"channels": cube.channels, "matrix": corr.tolist()})
+    files[CORRELATION] = {}
     if previews:
         names = write_previews(
             folder / "previews", cube, projection, labels=labels, palette=palette
@@ -208,19 +217,19 @@ def load_projected(directory: str | Path, *, mmap: bool = False) -> ProjectedSca
         )
     arrays: dict[str, np.ndarray] = {}
     for name in ARRAYS:
-        path = folder / f"{name}.npy"
+        path = folder / ARRAYS[name]
         try:
             arrays[name] = np.load(
                 path, mmap_mode="r" if mmap and name == "cube" else None, allow_pickle=False
             )
         except (OSError, ValueError) as exc:
             raise ScanReadError(f"cannot read {path.name}: {exc}", path=folder) from exc
-        expected = manifest.get("files", {}).get(f"{name}.npy", {}).get("shape")
+        expected = manifest.get("files", {}).get(ARRAYS[name], {}).get("shape")
         if list(arrays[name].shape) != expected:
             raise ScanReadError(
                 f"{path.name} has shape {arrays[name].shape}, manifest says {expected}", path=folder
             )
-    labels = read_png(folder / "labels.png") if "labels.png" in manifest.get("files", {}) else None
+    labels = read_png(folder / LABELS) if LABELS in manifest.get("files", {}) else None
     winner = arrays["winner"]
     cube = FeatureCube(arrays["cube"], list(manifest["channels"]), winner >= 0, manifest)
     return ProjectedScan(

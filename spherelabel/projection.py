@@ -122,6 +122,50 @@ class Projection:
     above_count: int = 0
     below_count: int = 0
 
+    @classmethod
+    def from_index_maps(
+        cls,
+        winner: np.ndarray,
+        pixel: np.ndarray,
+        winner_range: np.ndarray,
+        xyz: np.ndarray,
+        grid: GridParams,
+    ) -> Projection:
+        """The projection a projected folder (or a scan's stored artefacts) holds, rebuilt for
+        the same points without projecting them again.
+
+        Args:
+            winner: (H, W) int64 stored winner map; -1 = no point.
+            pixel: (N, 2) int32 stored (row, col) per point; -1 = outside the grid.
+            winner_range: (H, W) float32 stored range of each winner (m); 0 = no point.
+            xyz: (N, 3) float32 scanner-frame points, in the order ``pixel`` was made from.
+            grid: the grid the maps are on.
+
+        ``rank`` is not stored: 0 for each winner, 1 for the other points of a pixel, -1 outside;
+        the off-grid counts above and below are not known (0).
+        """
+        if winner.shape != grid.shape or pixel.shape != (len(xyz), 2):
+            raise ValueError(
+                f"index maps {winner.shape}/{pixel.shape} do not fit {grid.shape} and "
+                f"{len(xyz)} points"
+            )
+        inside = pixel[:, 0] >= 0
+        rank = np.where(inside, 1, -1).astype(np.int32)
+        rank[winner[winner >= 0]] = 0
+        density = np.zeros(grid.shape, np.int32)
+        np.add.at(density, (pixel[inside, 0], pixel[inside, 1]), 1)
+        range_m = np.linalg.norm(np.asarray(xyz, np.float64), axis=1).astype(np.float32)
+        return cls(
+            winner=np.asarray(winner, np.int64),
+            pixel=np.asarray(pixel, np.int32),
+            inside=inside,
+            rank=rank,
+            density=density,
+            range_m=range_m,
+            winner_range=np.asarray(winner_range, np.float32),
+            grid=grid,
+        )
+
     @property
     def shape(self) -> tuple[int, int]:
         return self.grid.shape

@@ -20,7 +20,6 @@ messages name the file as uploaded, never a server path.
 
 from __future__ import annotations
 
-import os
 import time
 import traceback
 from collections.abc import Callable
@@ -49,6 +48,7 @@ from server.services import artefacts as artefacts_service
 from server.services import jobs as jobs_service
 from server.services import labels as labels_service
 from server.services.scans import GIVEN_POSITION, SCANNER_POSITION_HINT, public_error
+from server.source_files import link_source, read_source_scan
 from server.storage import Storage
 from spherelabel.errors import LabelError, ScanReadError, SphereLabelError
 from spherelabel.progress import ProgressFn, scaled
@@ -197,18 +197,13 @@ def _claim_scan(session: Session, job: Job) -> _Inputs | None:
 
 
 def _read(path: Path, inputs: _Inputs, schema: ClassSchema, notes: list[str]) -> Any:
-    from spherelabel.io import read_scans
-
+    fmt, index = inputs.source_format, inputs.source_index
     try:
-        scans = read_scans(path, fmt=inputs.source_format, schema=schema)
+        scan = read_source_scan(path, fmt=fmt, index=index, schema=schema)
     except LabelError as exc:  # keep the geometry; say why the labels were left out
         notes.append(f"labels not imported: {exc.problem}")
-        scans = read_scans(path, fmt=inputs.source_format, schema=None)
-        for s in scans:
-            s.labels = None
-    if inputs.source_index >= len(scans):
-        raise ScanReadError(f"the file holds {len(scans)} scans, not {inputs.source_index + 1}")
-    scan = scans[inputs.source_index]
+        scan = read_source_scan(path, fmt=fmt, index=index, schema=None)
+        scan.labels = None
     if scan.labels is not None:
         try:
             schema.check_labels(scan.labels)
@@ -271,8 +266,7 @@ def _process_in(work: Path, storage: Storage, inputs: _Inputs, progress: Progres
 
     schema = ClassSchema.model_validate(inputs.schema)
     notes: list[str] = []
-    source = work / inputs.source_name
-    os.symlink(storage.path(inputs.source_sha256), source)  # readers look at the suffix
+    source = link_source(storage, inputs.source_sha256, work, inputs.source_name)
     progress(0.02, "reading")
     scan = _read(source, inputs, schema, notes)
     progress(0.06, "scanner pose")

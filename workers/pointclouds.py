@@ -15,7 +15,6 @@ A scan deleted before its turn fails the job; a scan without labels is skipped a
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -29,8 +28,8 @@ from server.services import artefacts as artefacts_service
 from server.services import labels as labels_service
 from server.services import projects as projects_service
 from server.services.export import export_name
+from server.source_files import link_source, read_source_scan
 from server.storage import Storage
-from spherelabel.errors import ScanReadError
 from spherelabel.progress import ProgressFn, scaled
 
 from .context import WorkerContext
@@ -42,21 +41,33 @@ if TYPE_CHECKING:  # numba-compiled; imported lazily at run time
     from spherelabel.features import PointFeatures
 
 
-def read_points(storage: Storage, scan: Scan, grid: dict[str, Any]) -> tuple[Any, Any]:
-    """(spherelabel Scan, Projection) of a scan row's source file on the project's grid."""
-    from spherelabel.io import read_scans
-    from spherelabel.projection import GridParams, project
+def read_points(
+    storage: Storage, scan: Scan, grid: dict[str, Any], blobs: dict[str, str] | None = None
+) -> tuple[Any, Any]:
+    """(spherelabel Scan, Projection) of a scan row's source file on the project's grid.
+
+    The points take the scanner pose ingest resolved (``stats["pose"]``); with the scan's
+    artefacts ``blobs`` (name -> SHA-256) the projection is the stored one (winner.npy,
+    pixel.npy, range.npy: the very maps the labels were painted on), else it is computed."""
+    from spherelabel.projected import PIXEL, RANGE, WINNER
+    from spherelabel.projection import GridParams, Projection, project
 
     with storage.temp_dir() as tmp:
-        named = Path(tmp) / scan.source_name
-        os.symlink(storage.path(scan.source_sha256), named)  # the readers look at the suffix
-        scans = read_scans(named, fmt=scan.source_format)
-    if scan.source_index >= len(scans):
-        raise ScanReadError(
-            f"the source file holds {len(scans)} scans, not {scan.source_index + 1}"
-        )
-    points = scans[scan.source_index]
-    return points, project(points.scanner_xyz(), GridParams.model_validate(grid))
+        path = link_source(storage, scan.source_sha256, Path(tmp), scan.source_name)
+        points = read_source_scan(path, fmt=scan.source_format, index=scan.source_index)
+    pose = scan.stats.get("pose") or {}
+    if pose.get("matrix") is not None:
+        points = points.with_pose(np.asarray(pose["matrix"]), provenance=pose.get("provenance"))
+    xyz, params = points.scanner_xyz(), GridParams.model_validate(grid)
+    if blobs and all(name in blobs for name in (WINNER, PIXEL, RANGE)):
+        pixel = storage.load_array(blobs[PIXEL])
+        if len(pixel) == len(points):
+            winner, winner_range = (
+                storage.load_array(blobs[WINNER]),
+                storage.load_array(blobs[RANGE]),
+            )
+            return points, Projection.from_index_maps(winner, pixel, winner_range, xyz, params)
+    return points, project(xyz, params)
 
 
 def stage1_features(storage: Storage, session: Session, scan_id: int) -> PointFeatures | None:
@@ -130,8 +141,9 @@ def refine_body(run: JobRun, job: Job) -> Outcome:
         schema = projects_service.class_schema(scan.project)
         grid = dict(scan.project.grid)
         stage1 = stage1_features(storage, session, scan.id)
+        blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
     run.progress(0.05, "reading the points")
-    points, projection = read_points(storage, scan, grid)
+    points, projection = read_points(storage, scan, grid, blobs)
     options = {"rf": payload.method == "rf", **payload.options}
     result = _stage3(
         points, projection, mask, options, schema.void, scaled(run.progress, 0.1, 0.9), stage1
@@ -193,8 +205,9 @@ def export_body(run: JobRun, job: Job) -> Outcome:
             schema = projects_service.class_schema(scan.project)
             grid, name, safe = dict(scan.project.grid), scan.name, export_name(scan)
             stage1 = stage1_features(storage, session, scan_id)
+            blobs = artefacts_service.scan_blobs(session, scan_id=scan_id)
         part(0.05, f"reading {name}")
-        points, projection = read_points(storage, scan, grid)
+        points, projection = read_points(storage, scan, grid, blobs)
         result = _stage3(points, projection, mask, {}, schema.void, scaled(part, 0.1, 0.85), stage1)
         with storage.temp_dir() as tmp:
             out = Path(tmp)

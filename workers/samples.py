@@ -23,6 +23,7 @@ from server.services import artefacts as artefacts_service
 from server.services import labels as labels_service
 from server.services import predictions as predictions_service
 from server.storage import Storage
+from spherelabel.projected import CUBE, MANIFEST, WINNER
 from spherelabel.scan import UNLABELLED
 
 from .jobrun import JobFailed
@@ -33,12 +34,12 @@ def load_sample(session: Session, storage: Storage, scan: Scan) -> ScanSample:
     if scan.status is not ScanStatus.ready:
         raise JobFailed(f"scan {scan.id} ({scan.name}) is {scan.status.value}, not ready")
     arts = artefacts_service.scan_artefacts(session, scan_id=scan.id)
-    missing = [n for n in ("cube.npy", "manifest.json", "winner.npy") if n not in arts]
+    missing = [n for n in (CUBE, MANIFEST, WINNER) if n not in arts]
     if missing:
         raise JobFailed(f"scan {scan.id} lacks its {', '.join(missing)}: ingest it again")
-    manifest: dict[str, Any] = json.loads(storage.read_bytes(arts["manifest.json"].sha256))
-    cube = storage.load_array(arts["cube.npy"].sha256)
-    winner = storage.load_array(arts["winner.npy"].sha256)
+    manifest: dict[str, Any] = json.loads(storage.read_bytes(arts[MANIFEST].sha256))
+    cube = storage.load_array(arts[CUBE].sha256)
+    winner = storage.load_array(arts[WINNER].sha256)
     return ScanSample(
         name=scan.name,
         cube=cube,

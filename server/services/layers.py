@@ -22,6 +22,7 @@ from PIL import Image
 from sqlalchemy.orm import Session
 
 from spherelabel.errors import ConfigError
+from spherelabel.projected import CUBE, DENSITY, LABELS, MANIFEST, RANGE, WINNER
 from spherelabel.stacks import resolve
 
 from ..db import Scan
@@ -34,7 +35,7 @@ from . import predictions as predictions_service
 from . import projects as projects_service
 
 RENDER_VERSION = "1"
-MAPS = {"density": "density.npy", "range_m": "range.npy", "winner": "winner.npy"}
+MAPS = {"density": DENSITY, "range_m": RANGE, "winner": WINNER}
 """Map layer -> artefact: points per pixel, range of the winner (m), winner index (-1 none)."""
 
 
@@ -53,7 +54,7 @@ def _manifest(path: str) -> dict[str, Any]:
 
 def manifest(storage: Storage, blobs: dict[str, str]) -> dict[str, Any]:
     """The scan's manifest.json; ``blobs``: artefact name -> SHA-256 (``scan_blobs``)."""
-    sha = blobs.get("manifest.json")
+    sha = blobs.get(MANIFEST)
     if sha is None:
         raise NotFound("the scan has no feature cube yet")
     return _manifest(str(storage.path(sha)))  # blobs never change: safe to cache
@@ -108,7 +109,7 @@ def list_layers(session: Session, storage: Storage, *, scan: Scan) -> list[Layer
     for name, art in MAPS.items():
         if art in arts:
             add(name, "map", [name], png=name != "winner")
-    if "labels.png" in arts:
+    if LABELS in arts:
         add("ground_truth", "ground_truth", ["class id"])
     try:
         pred = predictions_service.find_prediction(session, scan=scan)
@@ -164,22 +165,22 @@ def layer(
                 canonical = name
         preview = blobs.get(f"previews/{canonical}.png")
         if preview is None and name == "ground_truth":
-            preview = blobs.get("previews/labels.png")
+            preview = blobs.get(f"previews/{LABELS}")
         if preview is not None:
             return Served(storage.path(preview), f'"{preview[:32]}"', media)
-        if name == "range_m" and "range.npy" in blobs:
-            return _render_map(storage, blobs["range.npy"], blobs.get("winner.npy"), "viridis")
+        if name == "range_m" and RANGE in blobs:
+            return _render_map(storage, blobs[RANGE], blobs.get(WINNER), "viridis")
         raise NotFound(f"scan {scan.id} has no PNG layer {name!r}", hint="GET …/layers lists them")
     if name in MAPS and MAPS[name] in blobs:
         sha = blobs[MAPS[name]]
         return Served(storage.path(sha), f'"{sha[:32]}"', media)
-    if name == "ground_truth" and "labels.png" in blobs:
-        gt = blobs["labels.png"]
+    if name == "ground_truth" and LABELS in blobs:
+        gt = blobs[LABELS]
         return _cached(storage, _etag(gt, "gt-npy"), media, lambda: _npy(_read_png(storage, gt)))
     index = _cube_slice(man, name)
-    if index is None or "cube.npy" not in blobs:
+    if index is None or CUBE not in blobs:
         raise NotFound(f"scan {scan.id} has no layer {name!r}", hint="GET …/layers lists them")
-    cube = blobs["cube.npy"]
+    cube = blobs[CUBE]
     key = _etag(cube, "slice", ",".join(map(str, index)))
 
     def make() -> bytes:
@@ -247,7 +248,7 @@ def _prediction_layer(
 
     def make() -> bytes:  # only on a cache miss: the schema and the winner map are needed here
         schema = projects_service.class_schema(scan.project)
-        winner = artefacts_service.scan_blobs(session, scan_id=scan.id).get("winner.npy")
+        winner = artefacts_service.scan_blobs(session, scan_id=scan.id).get(WINNER)
         values = np.asarray(storage.load_array(sha))
         valid = artefacts_service.valid_mask(storage, winner, values.shape[-2:])
         if name == "pseudo_label":

@@ -10,6 +10,8 @@ import numpy as np
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
+from spherelabel.projected import WINNER
+
 from ..db import Artefact, ModelStatus, ModelVersion, Prediction, Scan
 from ..db.session import begin_write
 from ..errors import NotFound
@@ -40,7 +42,7 @@ def record_prediction(
         raise NotFound(f"scan {scan_id} does not exist")
     arts = artefacts_service.scan_artefacts(session, scan_id=scan_id)
     shape = maps["pseudo_label"].shape
-    valid = artefacts_service.valid_mask(storage, arts.get("winner.npy"), (shape[0], shape[1]))
+    valid = artefacts_service.valid_mask(storage, arts.get(WINNER), (shape[0], shape[1]))
     mi = np.asarray(maps["mutual_info"], dtype=np.float64)
     mean_mi = float(np.nanmean(mi[valid])) if valid.any() else 0.0
     blobs = {name: storage.put_array(np.asarray(a)) for name, a in maps.items()}

@@ -15,6 +15,7 @@ from scipy.stats import spearmanr
 from spherelabel.errors import ConfigError
 from spherelabel.projection import (
     GridParams,
+    Projection,
     angles,
     pixel_angles,
     pixel_of,
@@ -180,3 +181,23 @@ def test_structured_e57_grid_agrees_with_projection() -> None:
     # same scanner row -> same projected row within a cell or two
     spread = [np.ptp(row[row_index == r]) for r in range(0, 1074, 37)]
     assert max(spread) <= 3
+
+
+def test_stored_index_maps_rebuild_the_projection_stage3_needs() -> None:
+    """What a projected folder stores (winner, pixel, winner range) gives back, for the same
+    points, the maps back-projection reads: no second projection, the same labels."""
+    from spherelabel.backproject import back_project
+
+    rng = np.random.default_rng(3)
+    xyz = rng.normal(size=(4000, 3)).astype(np.float32) * np.float32(5)
+    xyz[:20] = 0  # r = 0: off the grid
+    grid = GridParams(step_v_deg=4, step_h_deg=4)
+    proj = project(xyz, grid)
+    again = Projection.from_index_maps(proj.winner, proj.pixel, proj.winner_range, xyz, grid)
+    assert (again.inside == proj.inside).all() and (again.density == proj.density).all()
+    assert (again.rank[proj.rank == 0] == 0).all() and (again.rank[~proj.inside] == -1).all()
+    assert np.allclose(again.range_m, proj.range_m, atol=1e-5, equal_nan=True)
+    mask = rng.integers(0, 4, grid.shape, dtype=np.uint8)
+    assert (back_project(mask, again, xyz).labels == back_project(mask, proj, xyz).labels).all()
+    with pytest.raises(ValueError, match="do not fit"):
+        Projection.from_index_maps(proj.winner, proj.pixel[:-1], proj.winner_range, xyz, grid)

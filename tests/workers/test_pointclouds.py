@@ -76,3 +76,22 @@ def test_refine_reuses_the_stored_stage1_features(env: Env) -> None:
     fresh = compute_features(points.scanner_xyz(), FeatureParams(**row.project.features))
     assert (stored.valid == fresh.valid).all()
     assert abs(stored.eigenvalues[stored.valid] - fresh.eigenvalues[fresh.valid]).max() < 1e-5
+
+
+def test_stage3_uses_the_stored_projection(env: Env) -> None:
+    """Refine and export take the maps ingest stored (the ones the labels were painted on); with
+    the resolved pose, projecting the points again gives the same maps."""
+    from server.services import artefacts as artefacts_service
+    from spherelabel.projected import PIXEL, WINNER
+    from workers.pointclouds import read_points
+
+    scan = env.scans()[0]
+    with env.ctx.db.session_factory() as session:
+        row = session.get(Scan, scan.id)
+        assert row is not None
+        blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
+        _, stored = read_points(env.ctx.storage, row, dict(row.project.grid), blobs)
+        _, fresh = read_points(env.ctx.storage, row, dict(row.project.grid))
+    assert (stored.pixel == env.ctx.storage.load_array(blobs[PIXEL])).all()
+    assert (stored.winner == env.ctx.storage.load_array(blobs[WINNER])).all()
+    assert (fresh.pixel == stored.pixel).all() and (fresh.winner == stored.winner).all()
