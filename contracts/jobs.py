@@ -53,7 +53,7 @@ MemberName = Literal[
     "unet_tiny",
 ]
 """The ensemble members a train job may name: ``models.registry``'s names (the server imports no
-``models``; a test in tests/server/test_jobs.py keeps the two equal)."""
+``models``; tests/server/test_validation_at_door.py keeps the two equal)."""
 
 DEFAULT_MEMBERS: tuple[MemberName, ...] = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
 """The demo-size ensemble (U-Net, DeepLabV3+, SegFormer): what a train job cycles through when it
