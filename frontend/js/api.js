@@ -49,7 +49,7 @@ export class OfflineError extends Error {}
 /** @typedef {"annotator"|"curator"} MemberRole */
 /** @typedef {{user_id:number,user:string,role:MemberRole,global_role:string,active:boolean,created_at:string}} Member */
 /** @typedef {{row0:number,col0:number,row1:number,col1:number}} Region half-open [row0,row1)×[col0,col1); col1 may pass W */
-/** @typedef {{id:number,project_id:number,scan_id:number,model_version_id:number|null,region:Region,score:number,status:string,resolution:string|null,assignee_id:number|null,label_version:number|null,note:string}} ReviewItem */
+/** @typedef {{id:number,project_id:number,scan_id:number,model_version_id:number|null,region:Region,score:number,status:string,resolution:string|null,assignee_id:number|null,label_version:number|null,note:string,majority_class:number|null}} ReviewItem */
 
 export function getToken() { return localStorage.getItem(TOKEN_KEY); }
 /** @param {string|null} t */
@@ -133,6 +133,8 @@ export const members = (projectId) => json(`/projects/${projectId}/members`);
  * @param {number} projectId @param {string} user @param {MemberRole} role @returns {Promise<Member>}
  */
 export const addMember = (projectId, user, role) => json(`/projects/${projectId}/members`, { method: "POST", json: { user, role } });
+/** Users review items of the project can be assigned to (curators only). @param {number} projectId @returns {Promise<Array<{id:number,name:string,role:string}>>} */
+export const assignableUsers = (projectId) => json(`/users/assignable?project_id=${projectId}`);
 /** @param {number} projectId @param {string} user a 409 for the last curator */
 export const removeMember = (projectId, user) => json(`/projects/${projectId}/members/${encodeURIComponent(user)}`, { method: "DELETE" });
 /**
@@ -162,17 +164,13 @@ export async function fetchBitmap(url) {
 }
 
 /**
- * A small preview of a scan for lists: its first stack, scaled down in the browser (the server's
- * thumbnail route is not used here yet).
- * @param {number} scanId @param {number} [width] pixels
+ * A small preview of a scan for lists: the server's thumbnail (its first stack, downscaled).
+ * @param {number} scanId @param {number} [width] pixels (16–1024)
  * @returns {Promise<ImageBitmap>}
  */
 export async function thumbnail(scanId, width = 160) {
-  const list = await layers(scanId);
-  const first = list.find((l) => l.kind === "stack" && l.png) || list.find((l) => l.png);
-  if (!first || !first.png) throw new Error("no image layer");
-  const res = await request(first.png.slice(API.length));
-  return createImageBitmap(await res.blob(), { resizeWidth: width, resizeQuality: "medium" });
+  const res = await request(`/scans/${scanId}/thumbnail.png?width=${width}`);
+  return createImageBitmap(await res.blob());
 }
 
 /** @param {string} url @returns {Promise<import('./npy.js').NpyArray>} */
@@ -235,7 +233,7 @@ export async function versionMask(scanId, version) {
 // -- review queue -----------------------------------------------------------------------------
 /**
  * The queue, highest score first.
- * @param {{project_id?:number|null, scan_id?:number|null, status?:string|null, mine?:boolean, limit?:number}} [filters]
+ * @param {{project_id?:number|null, scan_id?:number|null, status?:string|null, class_id?:number|null, mine?:boolean, limit?:number}} [filters]
  * @returns {Promise<ReviewItem[]>}
  */
 export function reviewQueue(filters = {}) {

@@ -86,18 +86,6 @@ function cropFromBitmap(canvas, r, bmp) {
   if (first < rw) ctx.drawImage(bmp, 0, r.row0, rw - first, rh, first * k, 0, (rw - first) * k, canvas.height);
 }
 
-/** @param {Uint8Array} pseudo @param {api.Region} r @param {number} W @returns {number|null} */
-function majorityClass(pseudo, r, W) {
-  const counts = new Map();
-  for (let y = r.row0; y < r.row1; y++) for (let x = r.col0; x < r.col1; x++) {
-    const v = pseudo[y * W + (x % W)];
-    counts.set(v, (counts.get(v) || 0) + 1);
-  }
-  let best = null, n = -1;
-  for (const [v, c] of counts) if (c > n) { best = v; n = c; }
-  return best;
-}
-
 /** @param {HTMLElement} root @param {{id: number|null}} params */
 export async function mount(root, { id }) {
   const projects = await api.projects();
@@ -111,8 +99,8 @@ export async function mount(root, { id }) {
   const [scans, me, members] = await Promise.all([api.scans(project.id), api.me(), api.members(project.id)]);
   const role = api.projectRole(me, members);  // the role in this project decides
   const curator = role === "curator" || role === "admin";
-  /** @type {Array<{id:number,name:string}>} only members are assigned work */
-  const people = curator ? members.filter((m) => m.active).map((m) => ({ id: m.user_id, name: m.user })) : [];
+  /** @type {Array<{id:number,name:string}>} who the server lets items be assigned to */
+  const people = curator ? await api.assignableUsers(project.id) : [];
   const scanById = new Map(scans.map((s) => [s.id, s]));
   const classes = project.classes;
   const reviewMap = REVIEW_MAPS[project.review_map] ?? REVIEW_MAPS.mutual_info;
@@ -120,8 +108,6 @@ export async function mount(root, { id }) {
   const className = (/** @type {number|null} */ v) => v === null ? "—" : (classes.find((c) => c.id === v)?.name ?? `class ${v}`);
   /** @type {Map<number, Promise<CropSource>>} */
   const sources = new Map();
-  /** @type {Map<number, number|null>} majority pseudo-label class per item */
-  const itemClass = new Map();
 
   const scanFilter = h("select", { id: "filter-scan", "aria-label": "Scan" }, h("option", { value: "" }, "all scans"),
     ...scans.map((s) => h("option", { value: s.id }, s.name)));
@@ -182,7 +168,6 @@ export async function mount(root, { id }) {
       const p = src.layers.pseudo;
       if (p) {
         cropFromArray(pseudo, r, W, (i) => palette[p[i]] | 0xff000000);
-        itemClass.set(item.id, majorityClass(p, r, W));
       }
       const m = src.unc;
       if (m) {
@@ -195,24 +180,14 @@ export async function mount(root, { id }) {
     }
   }
 
-  function visible() {
-    const cls = classFilter.value;
-    // items whose crops (and so majority class) are not loaded yet stay until they are
-    return cls === "" ? items : items.filter((it) => !itemClass.has(it.id) || itemClass.get(it.id) === Number(cls));
-  }
-
   function render() {
-    const shown = visible();
-    selected = Math.min(selected, Math.max(0, shown.length - 1));
-    count.textContent = `${shown.length} item${shown.length === 1 ? "" : "s"}`;
-    list.replaceChildren(...shown.map((item, k) => {
+    selected = Math.min(selected, Math.max(0, items.length - 1));
+    count.textContent = `${items.length} item${items.length === 1 ? "" : "s"}`;
+    list.replaceChildren(...items.map((item, k) => {
       const s = scanById.get(item.scan_id);
       const crops = h("div", { class: "crops" });
-      const majority = h("span", { class: "muted small" }, `pseudo-label: ${className(itemClass.get(item.id) ?? null)}`);
-      drawCrops(item, crops).then(() => {
-        majority.textContent = `pseudo-label: ${className(itemClass.get(item.id) ?? null)}`;
-        if (classFilter.value !== "" && itemClass.get(item.id) !== Number(classFilter.value)) render();
-      });
+      const majority = h("span", { class: "muted small" }, `pseudo-label: ${className(item.majority_class)}`);
+      drawCrops(item, crops);
       const assign = people.length
         ? h("select", { class: "assign", "aria-label": "Assign to", title: tip("Assign to someone", ["g"]),
           onchange: (/** @type {Event} */ e) => act("assign", item, Number(/** @type {HTMLSelectElement} */ (e.target).value) || null) },
@@ -234,7 +209,7 @@ export async function mount(root, { id }) {
         h("button", { "data-action": "skip", title: tip("Skip", ["s"]), onclick: () => act("skip", item) }, "Skip"),
         assign));
     }));
-    if (!shown.length) list.append(h("li", { class: "muted" }, "Nothing to review with these filters."));
+    if (!items.length) list.append(h("li", { class: "muted" }, "Nothing to review with these filters."));
   }
 
   function highlight() {
@@ -247,7 +222,8 @@ export async function mount(root, { id }) {
     try {
       items = await api.reviewQueue({
         project_id: project?.id, scan_id: scanFilter.value ? Number(scanFilter.value) : null,
-        status: statusFilter.value || null, mine: mineFilter.checked, limit: 200,
+        status: statusFilter.value || null, class_id: classFilter.value ? Number(classFilter.value) : null,
+        mine: mineFilter.checked, limit: 200,
       });
     } catch (e) {
       list.replaceChildren(h("li", { class: "error" }, errorText(e)));
@@ -295,11 +271,10 @@ export async function mount(root, { id }) {
     }
   }
 
-  const current = () => visible()[selected];
-  for (const f of [scanFilter, statusFilter, mineFilter]) f.addEventListener("change", () => { selected = 0; refresh(); });
-  classFilter.addEventListener("change", () => { selected = 0; render(); });
+  const current = () => items[selected];
+  for (const f of [scanFilter, classFilter, statusFilter, mineFilter]) f.addEventListener("change", () => { selected = 0; refresh(); });
   setViewShortcuts([
-    { keys: ["j", "arrowdown"], label: "Next item", group: "Review", run: () => { selected = Math.min(visible().length - 1, selected + 1); highlight(); } },
+    { keys: ["j", "arrowdown"], label: "Next item", group: "Review", run: () => { selected = Math.min(items.length - 1, selected + 1); highlight(); } },
     { keys: ["k", "arrowup"], label: "Previous item", group: "Review", run: () => { selected = Math.max(0, selected - 1); highlight(); } },
     { keys: ["a"], label: "Accept the pseudo-label in the region", group: "Review", run: () => { const it = current(); if (it) act("accept", it); } },
     { keys: ["c", "enter"], label: "Correct: open the region in the annotate view", group: "Review", run: () => { const it = current(); if (it) act("correct", it); } },
