@@ -14,8 +14,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from app.main import main
 
+from app.main import main
 from client import Client, upload_file
 
 from .conftest import FAST, Live
