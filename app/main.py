@@ -48,6 +48,7 @@ BENCHMARKS: tuple[Register, ...] = (
     frontend_bench.register_bench,
     pose_bench.register_bench,
     stage1_bench.register_bench,
+    stage1_bench.register_project_bench,
     upload_bench.register_bench,
 )
 

@@ -73,3 +73,36 @@ def _bench_features(args: argparse.Namespace) -> int:
         log=lambda line: print(f"bench features: {line}", file=sys.stderr, flush=True),
     )
     return 0
+
+
+def register_project_bench(bench: Any) -> None:
+    p = bench.add_parser(
+        "project",
+        help="the whole `spherelabel project` command (fresh processes) against pgeof alone",
+        description=(
+            "Times whole `spherelabel project FILE` processes — warm, warm without previews, and "
+            "cold (an empty numba cache) — against pgeof's radius search + descriptors alone on "
+            "the same points, in the same run. Default scan: the real Riegl scan."
+        ),
+    )
+    p.add_argument("--input", type=Path, metavar="FILE", help="the scan (default: the Riegl scan)")
+    p.add_argument("--repeat", type=int, default=3, help="timed runs per warm case (median)")
+    p.add_argument("--json", metavar="OUT", help="write the results as JSON here")
+    p.set_defaults(func=_bench_project)
+
+
+def _bench_project(args: argparse.Namespace) -> int:
+    from ..bench.project_bench import RIEGL, run
+
+    scan = args.input or RIEGL
+    if not scan.is_file():
+        raise ConfigError("no such scan file", path=scan, hint="pass --input FILE")
+    if args.repeat < 1:
+        raise ConfigError(f"--repeat must be >= 1, got {args.repeat}")
+    run(
+        scan=scan,
+        repeat=args.repeat,
+        json_path=args.json,
+        log=lambda line: print(f"bench project: {line}", file=sys.stderr, flush=True),
+    )
+    return 0
