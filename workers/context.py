@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from server.db.session import Database
-from server.services.jobs import worker_name
 from server.settings import Settings
 from server.storage import Storage
 
 from .config import WorkerConfig
+from .job_rows import worker_name
 
 if TYPE_CHECKING:
     from huey import Huey

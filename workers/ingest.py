@@ -54,6 +54,8 @@ from spherelabel.errors import LabelError, ScanReadError, SphereLabelError
 from spherelabel.progress import ProgressFn, scaled
 from spherelabel.schemas import ClassSchema
 
+from . import job_rows
+
 _REPORT_EVERY_S = 0.5
 MIN_VALID_PIXELS = 16
 """Fewer pixels with a point (of a scan with more points) is no scan seen from its pose."""
@@ -80,7 +82,7 @@ class _Reporter:
             return
         self.last = now
         with self.session_factory() as session:
-            cancel = jobs_service.report_progress(
+            cancel = job_rows.report_progress(
                 session, job_id=self.job_id, fraction=fraction, message=message
             )
         if cancel:
@@ -126,13 +128,13 @@ def run_ingest(
     ``enqueue`` puts the chained predict job on the queue (without it the row waits for a sweep).
     """
     with session_factory() as session:
-        if not jobs_service.start_job(session, job_id=job_id):
+        if not job_rows.start_job(session, job_id=job_id):
             return False
         job = jobs_service.get_job(session, job_id=job_id)
         inputs = _claim_scan(session, job)
     if inputs is None:
         with session_factory() as session:
-            jobs_service.finish_job(
+            job_rows.finish_job(
                 session, job_id=job_id, status=JobStatus.failed, error="the scan was deleted"
             )
         return True
@@ -150,7 +152,7 @@ def run_ingest(
         raise
     else:
         with session_factory() as session:
-            jobs_service.finish_job(
+            job_rows.finish_job(
                 session,
                 job_id=job_id,
                 status=JobStatus.succeeded,
@@ -399,7 +401,7 @@ def _finish(
     session_factory: sessionmaker[Session], job_id: int, scan_id: int, status: JobStatus, why: str
 ) -> None:
     with session_factory() as session:
-        jobs_service.finish_job(
+        job_rows.finish_job(
             session, job_id=job_id, status=status, message=why.splitlines()[-1][:500], error=why
         )
         begin_write(session)

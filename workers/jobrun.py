@@ -31,6 +31,7 @@ from server.db.session import begin_write, rows_affected
 from server.services import jobs as jobs_service
 from spherelabel.errors import SphereLabelError
 
+from . import job_rows
 from .context import WorkerContext
 
 log = logging.getLogger("spherelabel.worker")
@@ -87,7 +88,7 @@ class JobRun:
     def claim(self) -> bool:
         """queued -> running for this worker; False if the job is not queued (taken, done)."""
         with self.ctx.db.session_factory() as session:
-            return jobs_service.start_job(session, job_id=self.job_id, worker=self.worker)
+            return job_rows.start_job(session, job_id=self.job_id, worker=self.worker)
 
     def adopt(self) -> bool:
         """Take over a running row (the join step of a training): False if it is not running."""
@@ -167,7 +168,7 @@ class JobRun:
         if now - self._last_report >= self.ctx.config.progress_every_s or fraction >= 1.0:
             self._last_report = now
             with self.ctx.db.session_factory() as session:
-                if jobs_service.report_progress(
+                if job_rows.report_progress(
                     session,
                     job_id=self.job_id,
                     fraction=fraction,
@@ -180,7 +181,7 @@ class JobRun:
     def log(self, text: str) -> None:
         """Append a time-stamped line to the job's log."""
         with self.ctx.db.session_factory() as session:
-            jobs_service.append_log(
+            job_rows.append_log(
                 session, job_id=self.job_id, text=f"{time.strftime('%H:%M:%S')} {text}"
             )
 
@@ -193,7 +194,7 @@ class JobRun:
         error: str | None = None,
     ) -> None:
         with self.ctx.db.session_factory() as session:
-            jobs_service.finish_job(
+            job_rows.finish_job(
                 session,
                 job_id=self.job_id,
                 status=status,

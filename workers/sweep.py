@@ -26,8 +26,8 @@ import sqlalchemy as sa
 from contracts.queue import enqueue, queued_job_ids
 from server.db import Job, JobStatus, JobType, Scan, ScanStatus, utcnow
 from server.db.session import begin_write, rows_affected
-from server.services import jobs as jobs_service
 
+from . import job_rows
 from .context import WorkerContext
 from .member_jobs import child_ids, is_member
 from .policy import maybe_retrain, project_ids
@@ -109,7 +109,7 @@ def reap(ctx: WorkerContext, huey: Huey, report: SweepReport) -> None:
             session.commit()
             if not rows_affected(res):
                 continue  # it beat meanwhile, or another sweeper acted
-            jobs_service.append_log(session, job_id=job.id, text=str(values["message"]))
+            job_rows.append_log(session, job_id=job.id, text=str(values["message"]))
             log.warning("job %s: %s", job.id, values["message"])
             if retry:
                 enqueue(huey, job.id)

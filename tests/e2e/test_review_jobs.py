@@ -73,7 +73,7 @@ def test_jobs_start_a_retrain_and_follow_it_live(
 ) -> None:
     from server.db import JobStatus
     from server.db.session import Database
-    from server.services import jobs as jobs_service
+    from workers import job_rows
 
     ctx = browser.new_context(viewport=VIEW)
     page = login(ctx, seeded.server, "cora")
@@ -90,16 +90,14 @@ def test_jobs_start_a_retrain_and_follow_it_live(
     db = Database.from_settings(live_server.settings())
     try:
         with db.session_factory() as session:  # a worker picks the job up and reports progress
-            assert jobs_service.start_job(session, job_id=job_id, worker="e2e")
-            jobs_service.report_progress(session, job_id=job_id, fraction=0.4, message="epoch 8/20")
+            assert job_rows.start_job(session, job_id=job_id, worker="e2e")
+            job_rows.report_progress(session, job_id=job_id, fraction=0.4, message="epoch 8/20")
         row = f"#jobs-body tr[data-job='{job_id}']"
         page.wait_for_selector(f"{row}[data-status=running] [aria-valuenow='40.0']", timeout=15_000)
         assert "epoch 8/20" in page.inner_text(row)
         screenshot(page, "jobs.png")
         with db.session_factory() as session:
-            jobs_service.finish_job(
-                session, job_id=job_id, status=JobStatus.succeeded, message="done"
-            )
+            job_rows.finish_job(session, job_id=job_id, status=JobStatus.succeeded, message="done")
         page.wait_for_selector(f"{row}[data-status=succeeded]", timeout=15_000)
     finally:
         db.dispose()

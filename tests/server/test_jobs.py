@@ -17,6 +17,7 @@ from server.schemas.jobs import JobCreate
 from server.services import jobs as jobs_service
 from server.services import models as models_service
 from server.settings import Settings
+from workers import job_rows
 
 from .conftest import Account, new_project
 
@@ -84,14 +85,14 @@ def test_worker_transitions_are_guarded(client: TestClient, curator: Account) ->
     job = submit_evaluate(client, curator, project)
     factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
     with factory() as s:
-        assert jobs_service.start_job(s, job_id=job["id"], worker="w1")
+        assert job_rows.start_job(s, job_id=job["id"], worker="w1")
     with factory() as s:
-        assert not jobs_service.start_job(s, job_id=job["id"], worker="w2")  # taken
+        assert not job_rows.start_job(s, job_id=job["id"], worker="w2")  # taken
     client.post(f"/api/v1/jobs/{job['id']}/cancel", headers=curator.headers)
     with factory() as s:
-        assert jobs_service.report_progress(s, job_id=job["id"], fraction=0.5, message="half")
-        jobs_service.append_log(s, job_id=job["id"], text="line one")
-        jobs_service.finish_job(s, job_id=job["id"], status=JobStatus.cancelled, message="stopped")
+        assert job_rows.report_progress(s, job_id=job["id"], fraction=0.5, message="half")
+        job_rows.append_log(s, job_id=job["id"], text="line one")
+        job_rows.finish_job(s, job_id=job["id"], status=JobStatus.cancelled, message="stopped")
     got = client.get(f"/api/v1/jobs/{job['id']}", headers=curator.headers).json()
     assert got["status"] == "cancelled" and got["worker"] == "w1" and "line one" in got["log"]
     r = client.post(f"/api/v1/jobs/{job['id']}/cancel", headers=curator.headers)
@@ -103,10 +104,8 @@ def test_finished_job_cannot_be_cancelled(client: TestClient, curator: Account) 
     job = submit_evaluate(client, curator, project)
     factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
     with factory() as s:
-        jobs_service.start_job(s, job_id=job["id"])
-        jobs_service.finish_job(
-            s, job_id=job["id"], status=JobStatus.succeeded, result={"miou": 0.7}
-        )
+        job_rows.start_job(s, job_id=job["id"])
+        job_rows.finish_job(s, job_id=job["id"], status=JobStatus.succeeded, result={"miou": 0.7})
     r = client.post(f"/api/v1/jobs/{job['id']}/cancel", headers=curator.headers)
     assert r.status_code == 409 and r.json()["status"] == "succeeded"
 
@@ -120,14 +119,12 @@ def test_server_sent_events_follow_progress_to_the_end(
 
     def worker() -> None:
         with factory() as s:
-            jobs_service.start_job(s, job_id=job["id"])
+            job_rows.start_job(s, job_id=job["id"])
             for k in range(1, 4):
                 time.sleep(0.15)
-                jobs_service.report_progress(
-                    s, job_id=job["id"], fraction=k / 4, message=f"step {k}"
-                )
+                job_rows.report_progress(s, job_id=job["id"], fraction=k / 4, message=f"step {k}")
             time.sleep(0.15)
-            jobs_service.finish_job(s, job_id=job["id"], status=JobStatus.succeeded)
+            job_rows.finish_job(s, job_id=job["id"], status=JobStatus.succeeded)
 
     t = threading.Thread(target=worker)
     t.start()
@@ -169,10 +166,10 @@ def test_jobs_with_a_stale_heartbeat_are_requeued_then_failed(
     old = utcnow().replace(year=2000)
     for attempt in (1, 2):
         with factory() as s:
-            assert jobs_service.start_job(s, job_id=job["id"], worker=f"w{attempt}")
+            assert job_rows.start_job(s, job_id=job["id"], worker=f"w{attempt}")
             s.execute(sa.update(Job).where(Job.id == job["id"]).values(heartbeat_at=old))
             s.commit()
-            again, dead = jobs_service.requeue_stale(s, stale_after_s=60, max_attempts=2)
+            again, dead = job_rows.requeue_stale(s, stale_after_s=60, max_attempts=2)
         got = client.get(f"/api/v1/jobs/{job['id']}", headers=curator.headers).json()
         if attempt == 1:
             assert job["id"] in again and got["status"] == "queued"
@@ -214,18 +211,16 @@ def test_only_the_worker_running_a_job_may_report_and_finish_it(
     job = submit_evaluate(client, curator, project)
     factory = client.app.state.db.session_factory  # type: ignore[attr-defined]
     with factory() as s:
-        assert jobs_service.start_job(s, job_id=job["id"], worker="now")
-        jobs_service.report_progress(s, job_id=job["id"], fraction=0.9, message="x", worker="old")
-        assert not jobs_service.finish_job(
+        assert job_rows.start_job(s, job_id=job["id"], worker="now")
+        job_rows.report_progress(s, job_id=job["id"], fraction=0.9, message="x", worker="old")
+        assert not job_rows.finish_job(
             s, job_id=job["id"], status=JobStatus.failed, error="stale", worker="old"
         )
         got = jobs_service.get_job(s, job_id=job["id"])
         s.refresh(got)
         assert got.status is JobStatus.running and got.progress == 0.0
-        jobs_service.report_progress(s, job_id=job["id"], fraction=0.5, message="y", worker="now")
-        assert jobs_service.finish_job(
-            s, job_id=job["id"], status=JobStatus.succeeded, worker="now"
-        )
+        job_rows.report_progress(s, job_id=job["id"], fraction=0.5, message="y", worker="now")
+        assert job_rows.finish_job(s, job_id=job["id"], status=JobStatus.succeeded, worker="now")
         s.refresh(got)
         assert got.status is JobStatus.succeeded
 
