@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-DEFAULT_LAZ = Path("../shared/data/tls/rtls_riegl_vz400i_single_scan.laz")
+from .bench import DEFAULT_LAZ
 
 
 def register_bench(bench_subparsers: Any) -> None:
