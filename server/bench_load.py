@@ -32,6 +32,8 @@ class Record:
 class ClientLog:
     records: list[Record] = field(default_factory=list)
     saves: list[tuple[int, int, str]] = field(default_factory=list)  # scan, version, mask sha
+    # compact saves acknowledged: version, row0, col0, (h, w) uint8 patch of class ids
+    strokes: list[tuple[int, int, int, np.ndarray]] = field(default_factory=list)
     conflicts: int = 0
     errors: list[str] = field(default_factory=list)
 
@@ -152,17 +154,22 @@ def _static_reader(
 _CLIENTS: dict[str, Callable[..., ClientLog]] = {"annotator": _annotator, "static": _static_reader}
 
 
-def _client_process(kind: str, index: int, kwargs: dict[str, Any], ready: Any, out: Any) -> None:
+def _client_process(
+    kind: str | Callable[..., ClientLog], index: int, kwargs: dict[str, Any], ready: Any, out: Any
+) -> None:
     try:
-        log = _CLIENTS[kind](ready=ready, **kwargs)
+        log = (_CLIENTS[kind] if isinstance(kind, str) else kind)(ready=ready, **kwargs)
     except Exception as exc:  # reported, not raised: the parent must not wait forever
         ready.abort()
         log = ClientLog(errors=[f"client {index}: {type(exc).__name__}: {exc}"])
     out.put((index, log))
 
 
-def run_clients(kind: str, jobs: list[dict[str, Any]]) -> tuple[list[ClientLog], float]:
-    """One process per simulated user (``kind``: annotator or static; ``jobs``: each user's
+def run_clients(
+    kind: str | Callable[..., ClientLog], jobs: list[dict[str, Any]]
+) -> tuple[list[ClientLog], float]:
+    """One process per simulated user (``kind``: annotator, static or a module-level client
+    function; ``jobs``: each user's
     keyword arguments), so that no user's latency includes another one's turn at a GIL.
     Every process warms up, then all start together; returns the logs and the wall time."""
     import multiprocessing as mp

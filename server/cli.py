@@ -121,6 +121,28 @@ def register_bench(bench_sub: argparse._SubParsersAction[Any]) -> None:
         help="PostgreSQL server; a scratch database is created on it and dropped",
     )
     api.set_defaults(func=_bench_api)
+    collab = bench_sub.add_parser(
+        "collab", help="annotators painting disjoint blocks of one scan at once (merged saves)"
+    )
+    collab.add_argument("--json", dest="json_path", default=None, help="write results here")
+    collab.add_argument("--seconds", type=float, default=60.0, help="load duration per database")
+    collab.add_argument("--users", type=int, default=20, help="annotators on the one scan")
+    collab.add_argument("--server-workers", type=int, default=2, help="uvicorn worker processes")
+    collab.add_argument(
+        "--think-ms", type=float, default=1000.0, help="mean pause between strokes (±50 %%)"
+    )
+    collab.add_argument(
+        "--refresh-every", type=int, default=5, help="reload the whole mask every N strokes"
+    )
+    collab.add_argument(
+        "--databases", default="sqlite,postgresql", help="comma list of sqlite, postgresql"
+    )
+    collab.add_argument(
+        "--pg-url",
+        default="postgresql+psycopg://postgres@127.0.0.1:5432/test",
+        help="PostgreSQL server; a scratch database is created on it and dropped",
+    )
+    collab.set_defaults(func=_bench_collab)
 
 
 @contextmanager
@@ -315,6 +337,21 @@ def _db_current(args: argparse.Namespace) -> int:
     finally:
         db.dispose()
     return 0
+
+
+def _bench_collab(args: argparse.Namespace) -> int:
+    from server.bench_collab import run_collab_benchmark
+
+    return run_collab_benchmark(
+        seconds=args.seconds,
+        users=args.users,
+        think_ms=args.think_ms,
+        refresh_every=max(1, args.refresh_every),
+        databases=[d.strip() for d in args.databases.split(",") if d.strip()],
+        pg_url=args.pg_url,
+        json_path=args.json_path,
+        server_workers=args.server_workers,
+    )
 
 
 def _bench_api(args: argparse.Namespace) -> int:

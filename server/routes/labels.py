@@ -1,5 +1,6 @@
-"""Label masks: the current mask, saving a version (If-Match, 409 on a stale base), history,
-any version, revert, accepting the pseudo-label."""
+"""Label masks: the current mask, saving a version (If-Match; a stale base is merged onto the
+head, 409 only where both sides changed a pixel differently), a compact save of the changed
+region, history, any version, revert, accepting the pseudo-label."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from ..deps import ScanMember, SessionDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.ids import MAX_ID
 from ..schemas.labels import AcceptRequest, LabelVersionRead, RevertRequest
+from ..services import label_files as files
 from ..services import labels as service
 from ..services import scans as scans_service
 from .caching import file_response, not_modified
@@ -25,7 +27,12 @@ PNG: dict[str, Any] = {
 NOT_FOUND: Responses = {404: {"model": Problem, "description": "unknown scan or version"}}
 SAVE_ERRORS: Responses = {
     **NOT_FOUND,
-    409: {"model": Problem, "description": "stale base version (body has current_version)"},
+    409: {
+        "model": Problem,
+        "description": "merge_conflict: pixels changed differently on both sides since the base"
+        " (conflict_pixels, conflict_region, current_version); stale_version: a stale base"
+        " where no merge applies (current_version)",
+    },
     413: {"model": Problem, "description": "mask too large"},
     422: {"model": Problem, "description": "wrong mask size, unknown class id, not a PNG"},
     428: {"model": Problem, "description": "If-Match missing"},
@@ -41,9 +48,12 @@ IfMatch = Annotated[
 IfNoneMatch = Annotated[str | None, Header(description="an ETag: 304 if it is still current")]
 
 
-def _with_etag(response: Response, row: object) -> LabelVersionRead:
+def _with_etag(response: Response, row: object, based_on: int | None = None) -> LabelVersionRead:
     read = LabelVersionRead.model_validate(row)
-    response.headers["ETag"] = service.etag(read.version, read.mask_sha256)
+    if based_on is not None:
+        read.based_on = based_on
+        read.merged = based_on != (read.parent_version or 0)
+    response.headers["ETag"] = files.etag(read.version, read.mask_sha256)
     response.headers["X-Label-Version"] = str(read.version)
     return read
 
@@ -65,6 +75,25 @@ def current_mask(
     return file_response(path, "image/png", tag, extra=extra)
 
 
+Merge = Annotated[
+    bool,
+    Form(
+        description="on a stale base, merge the changes onto the head (default); false: 409"
+        " stale_version whenever someone saved since the base"
+    ),
+]
+Tool = Annotated[str | None, Form(max_length=32, description="brush, fill, lasso, …")]
+ActiveSeconds = Annotated[float | None, Form(ge=0, le=86_400)]
+Source = Annotated[LabelSource, Form()]
+Message = Annotated[str, Form(max_length=2000)]
+
+
+def _edit(tool: str | None, active_seconds: float | None) -> service.Edit | None:
+    if tool is None and active_seconds is None:
+        return None
+    return service.Edit(tool=tool or "unknown", active_seconds=active_seconds or 0.0)
+
+
 @router.put("", response_model=LabelVersionRead, responses=SAVE_ERRORS)
 def save_mask(
     scan_id: PathId,
@@ -79,25 +108,26 @@ def save_mask(
     verified: Annotated[
         UploadFile | None, File(description="PNG, non-zero = verified; omitted: kept from the base")
     ] = None,
-    source: Annotated[LabelSource, Form()] = LabelSource.manual,
-    message: Annotated[str, Form(max_length=2000)] = "",
-    tool: Annotated[str | None, Form(max_length=32, description="brush, fill, lasso, …")] = None,
-    active_seconds: Annotated[float | None, Form(ge=0, le=86_400)] = None,
+    source: Source = LabelSource.manual,
+    message: Message = "",
+    tool: Tool = None,
+    active_seconds: ActiveSeconds = None,
+    merge: Merge = True,
 ) -> LabelVersionRead:
-    """Save a new version of the mask (multipart). If-Match must name the version it was based
-    on; if someone saved in between the answer is 409 with ``current_version`` — never a lost
-    update."""
-    base = service.parse_if_match(if_match)
+    """Save a new version of the mask (multipart). If-Match names the version it was based on.
+    If someone saved in between, the pixels this mask changed against its base are merged onto
+    the current head (``merged``: true, ``based_on`` the base, ``parent_version`` the head);
+    only pixels both sides changed to different classes are a 409 ``merge_conflict`` — never a
+    lost update. A merged version is not the uploaded mask: GET the labels before building on it."""
+    base = files.parse_if_match(if_match)
     scan = scans_service.get_scan(session, scan_id=scan_id)
     shape = service.require_ready(scan)
-    service.check_base(scan, base)  # a stale base is answered before the PNG is decoded
+    if not merge or base > scan.head_version:
+        service.check_base(scan, base)  # a stale base is answered before the PNG is decoded
     schema = scan.project.class_schema
     data = mask.file.read()
-    arr, counts = service.decode_mask(data, shape=shape, num_classes=len(schema["classes"]))
-    ver = None if verified is None else service.decode_verified(verified.file.read(), shape=shape)
-    edit = None
-    if tool is not None or active_seconds is not None:
-        edit = service.Edit(tool=tool or "unknown", active_seconds=active_seconds or 0.0)
+    arr, counts = files.decode_mask(data, shape=shape, num_classes=len(schema["classes"]))
+    ver = None if verified is None else files.decode_verified(verified.file.read(), shape=shape)
     row = service.save_version(
         session,
         storage,
@@ -108,11 +138,77 @@ def save_mask(
         author_id=user.id,
         source=source,
         message=message,
-        edit=edit,
-        mask_png=service.storable_png(data),
+        edit=_edit(tool, active_seconds),
+        mask_png=files.storable_png(data),
         counts=counts,
+        merge=merge,
     )
-    return _with_etag(response, row)
+    return _with_etag(response, row, based_on=base)
+
+
+@router.patch("", response_model=LabelVersionRead, responses=SAVE_ERRORS)
+def save_patch(
+    scan_id: PathId,
+    response: Response,
+    user: ScanMember,
+    session: SessionDep,
+    storage: StorageDep,
+    patch: Annotated[
+        UploadFile,
+        File(description="PNG (mode L or P) of class ids of the changed region, at most the grid"),
+    ],
+    row0: Annotated[int, Form(ge=0, le=100_000, description="the patch's top row")],
+    col0: Annotated[int, Form(ge=0, le=100_000, description="its left column (wraps past W)")],
+    if_match: IfMatch = None,
+    verified: Annotated[
+        UploadFile | None,
+        File(description="PNG of the same region, non-zero = verified; omitted: unchanged"),
+    ] = None,
+    source: Source = LabelSource.manual,
+    message: Message = "",
+    tool: Tool = None,
+    active_seconds: ActiveSeconds = None,
+    merge: Merge = True,
+) -> LabelVersionRead:
+    """Save a compact change: only the region a stroke touched, written at (row0, col0) over the
+    base version named by If-Match. Pixels of the patch equal to the base are no change; the rest
+    is saved (and merged onto a newer head) as ``PUT`` would."""
+    base = files.parse_if_match(if_match)
+    scan = scans_service.get_scan(session, scan_id=scan_id)
+    shape = service.require_ready(scan)
+    if not merge or base > scan.head_version:
+        service.check_base(scan, base)
+    classes = len(scan.project.class_schema["classes"])
+    values = files.decode_patch(patch.file.read(), shape=shape, num_classes=classes, what="patch")
+    ver = None
+    if verified is not None:
+        ver = files.decode_patch(
+            verified.file.read(), shape=shape, num_classes=None, what="verified patch"
+        )
+    arr, full_verified = service.patched(
+        session,
+        storage,
+        scan=scan,
+        base_version=base,
+        patch=values,
+        row0=row0,
+        col0=col0,
+        verified_patch=None if ver is None else ver > 0,
+    )
+    row = service.save_version(
+        session,
+        storage,
+        scan=scan,
+        base_version=base,
+        mask=arr,
+        verified=full_verified,
+        author_id=user.id,
+        source=source,
+        message=message,
+        edit=_edit(tool, active_seconds),
+        merge=merge,
+    )
+    return _with_etag(response, row, based_on=base)
 
 
 @router.get("/verified.png", response_class=Response, responses={200: PNG, **NOT_FOUND})
@@ -159,7 +255,7 @@ def version_mask(
     return file_response(
         storage.path(row.mask_sha256),
         "image/png",
-        service.etag(row.version, row.mask_sha256),
+        files.etag(row.version, row.mask_sha256),
         immutable=True,
     )
 
@@ -175,7 +271,7 @@ def revert(
     if_match: IfMatch = None,
 ) -> LabelVersionRead:
     """Save the content of an older version as a new version (history is never rewritten)."""
-    base = service.parse_if_match(if_match)
+    base = files.parse_if_match(if_match)
     scan = scans_service.get_scan(session, scan_id=scan_id)
     row = service.revert(
         session,
@@ -201,7 +297,7 @@ def accept_pseudo_label(
 ) -> LabelVersionRead:
     """Accept the ensemble's pseudo-label inside a region and/or above a confidence, as a new
     version (source ``pseudo``); the accepted pixels count as verified."""
-    base = service.parse_if_match(if_match)
+    base = files.parse_if_match(if_match)
     scan = scans_service.get_scan(session, scan_id=scan_id)
     row = service.accept_pseudo(
         session, storage, scan=scan, base_version=base, request=body, author_id=user.id

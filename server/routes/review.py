@@ -125,7 +125,7 @@ def resolve(
     (name the label version holding the fix) or skipped."""
     base = None
     if body.accept_pseudo:
-        from ..services.labels import parse_if_match
+        from ..services.label_files import parse_if_match
 
         base = parse_if_match(if_match)
     item = service.resolve(

@@ -58,6 +58,12 @@ class LabelVersionRead(BaseModel):
     model_version_id: int | None
     message: str
     created_at: datetime
+    based_on: int | None = Field(
+        None, description="a save's answer: the base version it named (If-Match)"
+    )
+    merged: bool = Field(
+        False, description="a save's answer: merged onto a head (parent_version) past its base"
+    )
 
 
 class RevertRequest(BaseModel):

@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session
 
 from ..db import LabelVersion, Project, Scan
 from ..storage import Storage
+from . import label_files
 from . import labels as labels_service
 from . import projects as projects_service
 
@@ -52,7 +53,7 @@ def mask_file(
         path, tag, _ = labels_service.current_mask_file(session, storage, scan)
     else:
         row = labels_service.get_version(session, scan_id=scan.id, version=version)
-        path, tag = storage.path(row.mask_sha256), labels_service.etag(row.version, row.mask_sha256)
+        path, tag = storage.path(row.mask_sha256), label_files.etag(row.version, row.mask_sha256)
     return path, tag, f"{export_name(scan)}.png"
 
 

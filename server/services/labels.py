@@ -10,9 +10,6 @@ unique (scan_id, version) constraint backs this up, so it holds across processes
 from __future__ import annotations
 
 import hashlib
-import io
-import re
-import struct
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -21,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import sqlalchemy as sa
-from PIL import Image, UnidentifiedImageError
+from PIL import Image
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -29,129 +26,14 @@ from spherelabel.scan import UNLABELLED
 
 from ..db import AnnotationEvent, LabelSource, LabelVersion, Scan, ScanStatus
 from ..db.session import begin_write, rows_affected
-from ..errors import Conflict, Invalid, NotFound, PreconditionRequired, StaleVersion
+from ..errors import Conflict, Invalid, NotFound, StaleVersion
 from ..schemas.labels import AcceptRequest, Region
 from ..storage import Storage
 from . import artefacts as artefacts_service
+from . import label_merge
 from . import predictions as predictions_service
 from . import projects as projects_service
-
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_IF_MATCH = re.compile(r'^\s*(?:W/)?"?v?(\d{1,9})(?:-[0-9a-f]*)?"?\s*$')
-
-
-def etag(version: int, mask_sha256: str | None) -> str:
-    """The ETag of a label version: changes with the version and with its content."""
-    return f'"v{version}-{(mask_sha256 or "none")[:12]}"'
-
-
-def parse_if_match(value: str | None) -> int:
-    """The base version named by If-Match (``"v3-…"``, ``v3`` or ``3``; 0 = no labels yet)."""
-    if value is None:
-        raise PreconditionRequired(
-            "send If-Match with the label version the mask was based on (0 for the first save)",
-            hint='the ETag of GET …/labels, e.g. If-Match: "v3-0123456789ab"',
-        )
-    m = _IF_MATCH.match(value)
-    if m is None:
-        raise Invalid(f"If-Match {value!r} names no label version", code="bad_if_match")
-    return int(m.group(1))
-
-
-def encode_png(image: np.ndarray) -> bytes:
-    """A single-channel uint8 image as PNG (fast compression: masks are mostly flat)."""
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8), mode="L").save(
-        buf, format="PNG", compress_level=1
-    )
-    return buf.getvalue()
-
-
-def _open_png(data: bytes, shape: tuple[int, int], what: str) -> tuple[np.ndarray, list[int]]:
-    """(H, W) uint8 values of a single-channel PNG and their 256-bin histogram (Pillow's, in C:
-    a third of numpy's bincount on a 540 × 1440 mask)."""
-    h, w = shape
-    _check_header(data, shape, what)
-    try:
-        with Image.open(io.BytesIO(data)) as img:
-            if img.format != "PNG":
-                raise Invalid(
-                    f"the {what} must be a PNG, got {img.format}", code="unsupported_format"
-                )
-            if img.size != (w, h):  # checked before decoding: no decompression bombs
-                raise Invalid(
-                    f"the {what} is {img.size[0]}×{img.size[1]} pixels, the scan's grid is {w}×{h}",
-                    code="wrong_size",
-                    expected=[h, w],
-                )
-            if img.mode not in ("L", "P", "1"):
-                raise Invalid(
-                    f"the {what} must be 8-bit single-channel (class ids), got mode {img.mode}",
-                    code="wrong_mode",
-                )
-            grey = img.convert("L") if img.mode == "1" else img
-            grey.load()
-            return np.asarray(grey, dtype=np.uint8), grey.histogram()[:256]
-    except Image.DecompressionBombError:  # another format claiming a huge size
-        detail = f"the {what} claims more pixels than any scan grid"
-        raise Invalid(detail, code="wrong_size") from None
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-        raise Invalid(f"the {what} is not a readable PNG: {exc}", code="corrupt_file") from None
-
-
-def _check_header(data: bytes, shape: tuple[int, int], what: str) -> None:
-    """422 for a PNG whose header names another size than the scan's grid, read from the IHDR
-    bytes before Pillow sees the file (a header claiming 100000 × 100000 is a decompression bomb:
-    Pillow would refuse it with an error of its own, or allocate it)."""
-    if data[:8] != _PNG_SIGNATURE or len(data) < 24 or data[12:16] != b"IHDR":
-        return  # not a PNG: Pillow names the format (or fails to read it) below
-    w, h = struct.unpack(">II", data[16:24])
-    if (h, w) != shape:
-        raise Invalid(
-            f"the {what} is {w}×{h} pixels, the scan's grid is {shape[1]}×{shape[0]}",
-            code="wrong_size",
-            expected=list(shape),
-        )
-
-
-def decode_mask(
-    data: bytes, *, shape: tuple[int, int], num_classes: int
-) -> tuple[np.ndarray, list[int]]:
-    """(H, W) uint8 class ids from a PNG and their 256-bin histogram; unknown ids (not 0..K-1,
-    not 255) -> 422."""
-    mask, counts = _open_png(data, shape, "mask")
-    _check_ids(counts, num_classes)
-    return mask, counts
-
-
-def storable_png(data: bytes) -> bytes | None:
-    """``data`` itself if it is already the stored form (8-bit grey PNG), else None (re-encode).
-
-    Call after ``decode_mask`` accepted it; saves re-encoding the common upload.
-    """
-    with Image.open(io.BytesIO(data)) as img:
-        return data if img.mode == "L" and img.format == "PNG" else None
-
-
-def class_counts(mask: np.ndarray) -> list[int]:
-    """The 256-bin histogram of a (H, W) uint8 mask."""
-    return Image.fromarray(np.ascontiguousarray(mask, dtype=np.uint8), mode="L").histogram()
-
-
-def _check_ids(counts: list[int], num_classes: int) -> None:
-    bad = [i for i, n in enumerate(counts) if n and i >= num_classes and i != UNLABELLED]
-    if bad:
-        raise Invalid(
-            f"unknown class id(s) {bad[:10]} in the mask: the schema has ids 0..{num_classes - 1}"
-            f" (255 = unlabelled)",
-            code="unknown_class",
-            class_ids=[int(b) for b in bad[:10]],
-        )
-
-
-def decode_verified(data: bytes, *, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool from a PNG where any non-zero value means verified."""
-    return _open_png(data, shape, "verified mask")[0] > 0
+from .label_files import class_counts, encode_png, etag
 
 
 @dataclass
@@ -290,6 +172,16 @@ def _derived_png(
     return path, key
 
 
+_MERGE_ATTEMPTS = 20  # each failed attempt means another save committed: the scan moves on
+
+
+def _mask_of(
+    storage: Storage, session: Session, scan: Scan, row: LabelVersion | None
+) -> np.ndarray:
+    """(H, W) uint8 content of a version (read-only), the empty mask for None (version 0)."""
+    return _recent.get(storage, row) if row is not None else empty_mask(storage, session, scan)
+
+
 def save_version(
     session: Session,
     storage: Storage,
@@ -306,41 +198,123 @@ def save_version(
     edit: Edit | None = None,
     mask_png: bytes | None = None,
     counts: list[int] | None = None,
+    merge: bool = False,
 ) -> LabelVersion:
-    """Append version ``base_version + 1``; StaleVersion (409) if the head moved meanwhile.
+    """Append a version after the head; ``mask`` was edited from ``base_version``.
+
+    On the head's own version the mask is stored as it is. If others saved since: with
+    ``merge`` the pixels it changed against its base are laid onto the head (MergeConflict, 409,
+    where both sides changed a pixel differently; the new row's parent is the head it was merged
+    onto), without it StaleVersion (409). Each attempt ends in a conditional UPDATE of the head
+    in the transaction that inserts the row, so no update is ever lost.
 
     Args:
         mask: (H, W) uint8 class ids, 255 = unlabelled (already validated).
-        verified: (H, W) bool pixels a person checked; None keeps the base version's.
+        verified: (H, W) bool pixels a person checked; None keeps the base version's (merged:
+            the head's).
         mask_png: ``mask`` already encoded as an 8-bit grey PNG (``storable_png``), stored as is.
         counts: the 256-bin histogram of ``mask`` if the caller has it (``decode_mask``).
     """
     shape = require_ready(scan)
-    check_base(scan, base_version)
-    base_row = head(session, scan)
-    mask_bytes = mask_png if mask_png is not None else encode_png(mask)
+    if not merge or base_version > scan.head_version:
+        check_base(scan, base_version)
+    base_row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
     blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
     valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
+    head_version = scan.head_version
+    for _ in range(_MERGE_ATTEMPTS):
+        head_row = base_row
+        out, out_verified, changed = mask, verified, None
+        if head_version == base_version:
+            if edit is not None:
+                changed = int(np.count_nonzero(_mask_of(storage, session, scan, base_row) != mask))
+        else:
+            head_row = get_version(session, scan_id=scan.id, version=head_version)
+            out, changed = label_merge.three_way(
+                _mask_of(storage, session, scan, base_row),
+                mask,
+                _recent.get(storage, head_row),
+                scan_id=scan.id,
+                base_version=base_version,
+                head_version=head_version,
+            )
+            if verified is not None:
+                out_verified = label_merge.merge_verified(
+                    load_verified(storage, base_row, shape),
+                    verified,
+                    load_verified(storage, head_row, shape),
+                )
+            mask_png = counts = None
+        row = _append(
+            session,
+            storage,
+            scan=scan,
+            head_row=head_row,
+            head_version=head_version,
+            mask=out,
+            verified=out_verified,
+            valid=valid,
+            fields={
+                "author_id": author_id,
+                "source": source,
+                "reverted_from": reverted_from,
+                "model_version_id": model_version_id,
+                "message": message,
+            },
+            edit=edit if changed is not None else None,
+            changed=changed or 0,
+            mask_png=mask_png,
+            counts=counts,
+        )
+        if row is not None:
+            return row
+        current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
+        if current is None:
+            raise NotFound(f"scan {scan.id} does not exist")
+        if not merge:
+            _stale(scan.id, current)
+        head_version = current
+    _stale(scan.id, head_version)
+    raise AssertionError  # unreachable: _stale raises
+
+
+def _append(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    head_row: LabelVersion | None,
+    head_version: int,
+    mask: np.ndarray,
+    verified: np.ndarray | None,
+    valid: np.ndarray,
+    fields: dict[str, object],
+    edit: Edit | None,
+    changed: int,
+    mask_png: bytes | None,
+    counts: list[int] | None,
+) -> LabelVersion | None:
+    """Insert version ``head_version + 1`` if the head is still ``head_version``, else None.
+
+    ``mask``, ``verified``: the final (H, W) content; ``valid``: (H, W) bool pixels with a point.
+    """
     n_valid = max(int(np.count_nonzero(valid)), 1)
     labelled = int(np.count_nonzero(valid & (mask != UNLABELLED)))
+    mask_bytes = mask_png if mask_png is not None else encode_png(mask)
     verified_bytes = None
-    if verified is None:  # unchanged: the base version's mask and count
-        verified_sha = None if base_row is None else base_row.verified_sha256
-        n_verified = 0 if base_row is None else base_row.verified_pixels
+    if verified is None:  # unchanged: the head's mask and count
+        verified_sha = None if head_row is None else head_row.verified_sha256
+        n_verified = 0 if head_row is None else head_row.verified_pixels
     else:
         verified_bytes = encode_png(verified.astype(np.uint8))
         n_verified = int(np.count_nonzero(valid & verified))
     counts = class_counts(mask) if counts is None else counts
-    changed = None
-    if edit is not None:
-        before = _recent.get(storage, base_row) if base_row else empty_mask(storage, session, scan)
-        changed = int(np.count_nonzero(before != mask))
 
     begin_write(session)
-    new = base_version + 1
+    new = head_version + 1
     moved = session.execute(
         sa.update(Scan)
-        .where(Scan.id == scan.id, Scan.head_version == base_version)
+        .where(Scan.id == scan.id, Scan.head_version == head_version)
         .values(
             head_version=new,
             labelled_fraction=labelled / n_valid,
@@ -349,10 +323,7 @@ def save_version(
     )
     if rows_affected(moved) != 1:
         session.rollback()
-        current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
-        if current is None:
-            raise NotFound(f"scan {scan.id} does not exist")
-        _stale(scan.id, current)
+        return None
     # Only a save that won the conditional UPDATE stores its files (a lost race writes nothing);
     # inside the transaction, so a failed write leaves no version pointing at a missing blob.
     mask_blob = storage.put_bytes(mask_bytes)
@@ -361,23 +332,19 @@ def save_version(
     row = LabelVersion(
         scan_id=scan.id,
         version=new,
-        parent_version=base_version or None,
-        author_id=author_id,
-        source=source,
+        parent_version=head_version or None,
         mask_sha256=mask_blob.sha256,
         verified_sha256=verified_sha,
         class_counts={str(i): n for i, n in enumerate(counts) if n},
         labelled_pixels=labelled,
         verified_pixels=n_verified,
-        reverted_from=reverted_from,
-        model_version_id=model_version_id,
-        message=message,
+        **fields,
     )
     session.add(row)
-    if edit is not None and changed is not None:
+    if edit is not None:
         session.add(
             AnnotationEvent(
-                user_id=author_id,
+                user_id=fields["author_id"],
                 scan_id=scan.id,
                 label_version=new,
                 tool=edit.tool,
@@ -389,8 +356,7 @@ def save_version(
         session.commit()
     except IntegrityError:
         session.rollback()
-        current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
-        _stale(scan.id, current or 0)
+        return None
     scan.head_version = new
     _recent.put(mask_blob.sha256, mask)
     return row
@@ -499,3 +465,38 @@ def accept_pseudo(
         or f"accepted {int(select.sum())} pixels of model version {pred.model_version_id}",
         model_version_id=pred.model_version_id,
     )
+
+
+def patched(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    base_version: int,
+    patch: np.ndarray,
+    row0: int,
+    col0: int,
+    verified_patch: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The whole mask (and verified mask) a compact save means: its base version's with the patch
+    written at (row0, col0) (columns wrap around); ``save_version(merge=True)`` takes it from there.
+
+    Args:
+        patch: (h, w) uint8 class ids of the changed region (already validated).
+        verified_patch: (h, w) bool of the same region, or None (verified pixels unchanged).
+    """
+    shape = require_ready(scan)
+    if base_version > scan.head_version:
+        check_base(scan, base_version)
+    if verified_patch is not None and verified_patch.shape != patch.shape:
+        raise Invalid(
+            f"the verified patch is {verified_patch.shape[1]}×{verified_patch.shape[0]} pixels,"
+            f" the mask patch {patch.shape[1]}×{patch.shape[0]}: they cover one region",
+            code="wrong_size",
+        )
+    base_row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
+    mask = label_merge.apply_patch(_mask_of(storage, session, scan, base_row), patch, row0, col0)
+    if verified_patch is None:
+        return mask, None
+    verified = load_verified(storage, base_row, shape)
+    return mask, label_merge.apply_patch(verified, verified_patch, row0, col0)

@@ -18,6 +18,7 @@ from ..errors import Conflict, Forbidden, Invalid, NotFound
 from ..schemas.labels import AcceptRequest, Region
 from ..schemas.review import NewItem, ReviewItemRead, ReviewSort
 from ..storage import Storage
+from . import label_files
 from . import labels as labels_service
 from . import members as members_service
 from . import predictions as predictions_service
@@ -241,7 +242,7 @@ def resolve(
     if accept_pseudo:
         scan = session.get(Scan, item.scan_id)
         assert scan is not None  # the item's foreign key cascades with the scan
-        base = labels_service.parse_if_match(None if base_version is None else str(base_version))
+        base = label_files.parse_if_match(None if base_version is None else str(base_version))
         region = Region(row0=item.row0, col0=item.col0, row1=item.row1, col1=item.col1)
         row = labels_service.accept_pseudo(
             session,

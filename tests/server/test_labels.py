@@ -70,7 +70,7 @@ def save(
     )
 
 
-def test_save_needs_if_match_and_refuses_a_stale_base(
+def test_save_needs_if_match_and_merges_a_stale_base(
     client: TestClient, annotator: Account, curator: Account, ready_scan: dict[str, object]
 ) -> None:
     sid = int(ready_scan["id"])  # type: ignore[arg-type]
@@ -81,17 +81,26 @@ def test_save_needs_if_match_and_refuses_a_stale_base(
     first = save(client, annotator, sid, edited, tag)
     assert first.status_code == 200, first.text  # type: ignore[attr-defined]
     v = first.json()["version"]  # type: ignore[attr-defined]
-    # a second person saves on the same (now stale) base: 409 with the current version
+    assert first.json()["merged"] is False  # type: ignore[attr-defined]
+    # a second person saves on the same (now stale) base: strict, 409 with the current version
     other = mask.copy()
     other[20:30, 20:30] = 3
-    stale = save(client, curator, sid, other, tag)
+    stale = save(client, curator, sid, other, tag, merge="false")
     assert stale.status_code == 409  # type: ignore[attr-defined]
     body = stale.json()  # type: ignore[attr-defined]
     assert body["code"] == "stale_version" and body["current_version"] == v
+    # by default the disjoint change is merged onto the head: both edits are kept
+    merged = save(client, curator, sid, other, tag)
+    assert merged.status_code == 200, merged.text  # type: ignore[attr-defined]
+    row = merged.json()  # type: ignore[attr-defined]
+    assert row["merged"] is True and row["based_on"] == int(tag.split("-")[0].strip('"v'))
+    assert row["version"] == v + 1 and row["parent_version"] == v
     mask2, tag2 = current(client, annotator, sid)
-    assert np.array_equal(mask2, edited)  # the first save was not lost
-    assert tag2 == first.headers["etag"]  # type: ignore[attr-defined]
-    assert save(client, curator, sid, other, tag2).status_code == 200  # type: ignore[attr-defined]
+    assert np.array_equal(mask2[:10, :10], edited[:10, :10])  # the first save was not lost
+    assert np.array_equal(mask2[20:30, 20:30], other[20:30, 20:30])
+    assert tag2 == merged.headers["etag"]  # type: ignore[attr-defined]
+    # a base from the future is refused
+    assert save(client, curator, sid, other, f'"v{v + 5}"').status_code == 409  # type: ignore[attr-defined]
 
 
 def test_concurrent_saves_on_one_base_never_lose_an_update(
@@ -99,19 +108,31 @@ def test_concurrent_saves_on_one_base_never_lose_an_update(
 ) -> None:
     sid = int(ready_scan["id"])  # type: ignore[arg-type]
     mask, tag = current(client, annotator, sid)
-    results: list[int] = []
+    results: list[tuple[int, int]] = []
 
-    def one(k: int) -> None:
+    def one(k: int, **form: str) -> None:
         m = mask.copy()
-        m[k, :] = 1
-        results.append(save(client, annotator, sid, m, tag).status_code)  # type: ignore[attr-defined]
+        m[k, :] = 1 + k % 3
+        r = save(client, annotator, sid, m, tag, **form)
+        results.append((r.status_code, r.json().get("version", 0)))  # type: ignore[attr-defined]
 
-    threads = [threading.Thread(target=one, args=(k,)) for k in range(6)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert sorted(results) == [200] + [409] * 5
+    for form in ({"merge": "false"}, {}):
+        results.clear()
+        threads = [threading.Thread(target=one, args=(k,), kwargs=form) for k in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        codes = sorted(code for code, _ in results)
+        if form:  # strict: one wins, the others learn of it
+            assert codes == [200] + [409] * 5
+            mask, tag = current(client, annotator, sid)
+        else:  # merged: every row saved, each in its own version
+            assert codes == [200] * 6
+            assert len({v for _, v in results}) == 6
+    final, _ = current(client, annotator, sid)
+    for k in range(6):
+        assert (final[k, :] == 1 + k % 3).all()
 
 
 def test_history_versions_revert(
@@ -358,6 +379,7 @@ def test_a_stale_save_is_409_before_decoding_and_writes_nothing(
     r = client.put(
         f"/api/v1/scans/{sid}/labels",
         files={"mask": ("m.png", b"not a png", "image/png")},
+        data={"merge": "false"},
         headers={**annotator.headers, "If-Match": tag},
     )
     assert r.status_code == 409 and r.json()["code"] == "stale_version", r.text

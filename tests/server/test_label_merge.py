@@ -1,0 +1,243 @@
+"""Server-side three-way merge of label saves (masks and verified pixels) and the compact save
+body (a patch of the changed region), on SQLite and PostgreSQL."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from PIL import Image
+
+from server.services.label_merge import MergeConflict, apply_patch, three_way
+
+from .conftest import Account, ingested
+
+
+def png(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(array.astype(np.uint8), mode="L").save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def read_png(data: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(data)))
+
+
+@pytest.fixture(scope="module")
+def scan_id(client: TestClient, curator: Account, synthetic_ply: Path) -> int:
+    """An ingested scan of its own (135 x 360 grid): the tests here follow its versions."""
+    return int(ingested(client, curator, synthetic_ply)["id"])  # type: ignore[arg-type]
+
+
+def current(client: TestClient, who: Account, sid: int) -> tuple[np.ndarray, int]:
+    r = client.get(f"/api/v1/scans/{sid}/labels", headers=who.headers)
+    assert r.status_code == 200
+    return read_png(r.content), int(r.headers["x-label-version"])
+
+
+def put(
+    client: TestClient,
+    who: Account,
+    sid: int,
+    base: int,
+    mask: np.ndarray,
+    verified: np.ndarray | None = None,
+) -> object:
+    files = {"mask": ("m.png", png(mask), "image/png")}
+    if verified is not None:
+        files["verified"] = ("v.png", png(verified), "image/png")
+    return client.put(
+        f"/api/v1/scans/{sid}/labels",
+        files=files,
+        data={"tool": "brush", "active_seconds": "2"},
+        headers={**who.headers, "If-Match": str(base)},
+    )
+
+
+def patch(
+    client: TestClient,
+    who: Account,
+    sid: int,
+    base: int,
+    values: np.ndarray,
+    row0: int,
+    col0: int,
+    verified: np.ndarray | None = None,
+) -> object:
+    files = {"patch": ("p.png", png(values), "image/png")}
+    if verified is not None:
+        files["verified"] = ("v.png", png(verified), "image/png")
+    return client.patch(
+        f"/api/v1/scans/{sid}/labels",
+        files=files,
+        data={"row0": str(row0), "col0": str(col0), "tool": "brush"},
+        headers={**who.headers, "If-Match": str(base)},
+    )
+
+
+def verified_now(client: TestClient, who: Account, sid: int) -> np.ndarray:
+    url = f"/api/v1/scans/{sid}/labels/verified.png"
+    return read_png(client.get(url, headers=who.headers).content)
+
+
+def test_three_way_keeps_both_sides_and_names_real_conflicts() -> None:
+    base = np.full((6, 8), 255, np.uint8)
+    ours, head = base.copy(), base.copy()
+    ours[0:2, 0:2] = 1
+    head[4:6, 6:8] = 2
+    ours[3, 3] = head[3, 3] = 4  # the same change on both sides: no conflict
+    merged, changed = three_way(base, ours, head, scan_id=1, base_version=1, head_version=2)
+    assert changed == 5
+    assert (merged[0:2, 0:2] == 1).all() and (merged[4:6, 6:8] == 2).all() and merged[3, 3] == 4
+    assert np.count_nonzero(merged != 255) == 9
+    ours[5, 6:8] = 3  # both changed these two pixels, to different classes
+    with pytest.raises(MergeConflict) as err:
+        three_way(base, ours, head, scan_id=1, base_version=1, head_version=2)
+    body = err.value.body()
+    assert body["code"] == "merge_conflict" and body["conflict_pixels"] == 2
+    assert body["conflict_region"] == {"row0": 5, "col0": 6, "row1": 6, "col1": 8}
+    assert body["current_version"] == 2 and body["base_version"] == 1
+
+
+def test_apply_patch_wraps_the_azimuth() -> None:
+    base = np.zeros((4, 10), np.uint8)
+    out = apply_patch(base, np.full((2, 4), 7, np.uint8), 1, 8)
+    assert (out[1:3, [8, 9, 0, 1]] == 7).all() and np.count_nonzero(out) == 8
+    assert np.count_nonzero(base) == 0  # a copy
+
+
+def test_a_real_conflict_is_409_with_count_and_region_and_writes_nothing(
+    client: TestClient, annotator: Account, curator: Account, scan_id: int
+) -> None:
+    mask, base = current(client, annotator, scan_id)
+    mine, theirs = mask.copy(), mask.copy()
+    theirs[10:20, 10:30] = 1
+    assert put(client, curator, scan_id, base, theirs).status_code == 200  # type: ignore[attr-defined]
+    mine[15:25, 25:40] = 2  # overlaps theirs on rows 15-19, columns 25-29
+    r = put(client, annotator, scan_id, base, mine)
+    assert r.status_code == 409, r.text  # type: ignore[attr-defined]
+    body = r.json()  # type: ignore[attr-defined]
+    assert body["code"] == "merge_conflict" and body["conflict_pixels"] == 25
+    assert body["conflict_region"] == {"row0": 15, "col0": 25, "row1": 20, "col1": 30}
+    assert body["current_version"] == base + 1 and body["base_version"] == base
+    after, head = current(client, annotator, scan_id)
+    assert head == base + 1 and np.array_equal(after, theirs)
+
+
+def test_verified_pixels_merge_too(
+    client: TestClient, annotator: Account, curator: Account, scan_id: int
+) -> None:
+    mask, base = current(client, annotator, scan_id)
+    ver0 = read_png(
+        client.get(
+            f"/api/v1/scans/{scan_id}/labels/verified.png", headers=annotator.headers
+        ).content
+    )
+    a_mask, a_ver = mask.copy(), ver0.copy()
+    a_mask[40:45, 100:110] = 3
+    a_ver[40:45, 100:110] = 1
+    b_mask, b_ver = mask.copy(), ver0.copy()
+    b_mask[60:65, 200:210] = 4
+    b_ver[60:65, 200:210] = 1
+    assert put(client, annotator, scan_id, base, a_mask, a_ver).status_code == 200  # type: ignore[attr-defined]
+    r = put(client, curator, scan_id, base, b_mask, b_ver)
+    assert r.status_code == 200 and r.json()["merged"] is True, r.text  # type: ignore[attr-defined]
+    merged_verified = r.json()["verified_pixels"]  # type: ignore[attr-defined]
+    ver = read_png(
+        client.get(
+            f"/api/v1/scans/{scan_id}/labels/verified.png", headers=annotator.headers
+        ).content
+    )
+    assert (ver[40:45, 100:110] > 0).all() and (ver[60:65, 200:210] > 0).all()
+    final, _ = current(client, annotator, scan_id)
+    assert (final[40:45, 100:110] == 3).all() and (final[60:65, 200:210] == 4).all()
+    # a save without a verified mask keeps the head's verified pixels, merged or not
+    c_mask = mask.copy()
+    c_mask[0:3, 300:305] = 1
+    r = put(client, annotator, scan_id, base, c_mask)
+    assert r.status_code == 200 and r.json()["verified_sha256"] is not None  # type: ignore[attr-defined]
+    assert r.json()["verified_pixels"] == merged_verified  # type: ignore[attr-defined]
+
+
+def test_a_compact_patch_saves_only_its_region_and_merges(
+    client: TestClient, annotator: Account, curator: Account, scan_id: int
+) -> None:
+    mask, base = current(client, annotator, scan_id)
+    h, w = mask.shape
+    stroke = np.full((4, 6), 5, np.uint8)
+    r = patch(client, annotator, scan_id, base, stroke, 100, w - 3)  # wraps past the width
+    assert r.status_code == 200, r.text  # type: ignore[attr-defined]
+    assert r.json()["merged"] is False and r.json()["version"] == base + 1  # type: ignore[attr-defined]
+    after, v1 = current(client, annotator, scan_id)
+    cols = [w - 3, w - 2, w - 1, 0, 1, 2]
+    assert (after[100:104][:, cols] == 5).all()
+    assert np.count_nonzero(after != mask) == 24
+    # another patch on the old base: merged onto v1, both strokes stay
+    other = mask[120:122, 50:60].copy()
+    other[0, :] = 2  # the second row repeats the base: no change there
+    r = patch(client, curator, scan_id, base, other, 120, 50, verified=np.ones((2, 10), np.uint8))
+    assert r.status_code == 200, r.text  # type: ignore[attr-defined]
+    row = r.json()  # type: ignore[attr-defined]
+    assert row["merged"] is True and row["based_on"] == base and row["parent_version"] == v1
+    final, _ = current(client, annotator, scan_id)
+    assert (final[100:104][:, cols] == 5).all() and (final[120, 50:60] == 2).all()
+    assert np.count_nonzero(final != mask) == 34
+    ver = read_png(
+        client.get(
+            f"/api/v1/scans/{scan_id}/labels/verified.png", headers=annotator.headers
+        ).content
+    )
+    assert (ver[120:122, 50:60] > 0).all()
+    # overlapping a changed pixel with another class: 409 naming it
+    clash = np.full((1, 1), 2 if mask[100, w - 1] != 2 else 3, np.uint8)
+    r = patch(client, curator, scan_id, base, clash, 100, w - 1)
+    assert r.status_code == 409 and r.json()["conflict_pixels"] == 1  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(
+    ("values", "row0", "col0", "code"),
+    [
+        (np.zeros((200, 10), np.uint8), 0, 0, "wrong_size"),  # taller than the grid
+        (np.zeros((10, 10), np.uint8), 130, 0, "bad_region"),  # rows past the bottom
+        (np.full((3, 3), 99, np.uint8), 0, 0, "unknown_class"),
+    ],
+)
+def test_bad_patches_are_422(
+    client: TestClient,
+    annotator: Account,
+    scan_id: int,
+    values: np.ndarray,
+    row0: int,
+    col0: int,
+    code: str,
+) -> None:
+    _, base = current(client, annotator, scan_id)
+    r = patch(client, annotator, scan_id, base, values, row0, col0)
+    assert r.status_code == 422 and r.json()["code"] == code, r.text  # type: ignore[attr-defined]
+
+
+def test_a_verified_patch_must_cover_the_mask_patch(
+    client: TestClient, annotator: Account, scan_id: int
+) -> None:
+    _, base = current(client, annotator, scan_id)
+    r = patch(
+        client,
+        annotator,
+        scan_id,
+        base,
+        np.zeros((3, 3), np.uint8),
+        0,
+        0,
+        np.ones((2, 2), np.uint8),
+    )
+    assert r.status_code == 422 and r.json()["code"] == "wrong_size", r.text  # type: ignore[attr-defined]
+    r = client.patch(
+        f"/api/v1/scans/{scan_id}/labels",
+        files={"patch": ("p.png", b"not a png", "image/png")},
+        data={"row0": "0", "col0": "0"},
+        headers={**annotator.headers, "If-Match": str(base)},
+    )
+    assert r.status_code == 422, r.text
