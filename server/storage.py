@@ -89,6 +89,7 @@ class BlobWriter:
         self.temp_path = Path(name)
         self._fh: BinaryIO = os.fdopen(fd, "wb")
         self.size = 0
+        self._synced = False
 
     def write(self, chunk: bytes) -> None:
         """Append ``chunk``; raises OverflowError once the total passes the limit."""
@@ -97,14 +98,23 @@ class BlobWriter:
             raise OverflowError(f"more than {self._limit} bytes")
         self._hash.update(chunk)
         self._fh.write(chunk)
+        self._synced = False
 
     def flush(self) -> None:
         """Hand the written bytes to the file, so ``temp_path`` can be read before ``commit``."""
         self._fh.flush()
 
-    def commit(self) -> BlobRef:
+    def sync(self) -> None:
+        """Flush and fsync the written bytes now, so that ``commit`` (under a caller's lock) is
+        only the rename."""
         self._fh.flush()
         os.fsync(self._fh.fileno())
+        self._synced = True
+
+    def commit(self) -> BlobRef:
+        self._fh.flush()
+        if not self._synced:
+            os.fsync(self._fh.fileno())
         self._fh.close()
         return self._storage._adopt(self.temp_path, self._hash.hexdigest(), self.size)
 

@@ -49,10 +49,14 @@ def three_way(
 
     Raises MergeConflict where both changed a pixel since ``base`` and disagree on its class.
     """
-    mine = ours != base
-    clash = mine & (head != base) & (ours != head)
-    n_clash = int(np.count_nonzero(clash))
+    # one full comparison, then only the pixels this save changed (a stroke is a small part)
+    mine = np.flatnonzero(ours.ravel() != base.ravel())
+    at_base, at_ours, at_head = base.ravel()[mine], ours.ravel()[mine], head.ravel()[mine]
+    clash_at = mine[(at_head != at_base) & (at_ours != at_head)]
+    n_clash = int(clash_at.size)
     if n_clash:
+        clash = np.zeros(base.shape, dtype=bool)
+        clash.ravel()[clash_at] = True
         region = bounding_region(clash)
         raise MergeConflict(
             f"{n_clash} pixel(s) were changed differently since your base version {base_version}"
@@ -66,8 +70,8 @@ def three_way(
             conflict_region=region,
         )
     merged = head.copy()
-    merged[mine] = ours[mine]
-    return merged, int(np.count_nonzero(mine))
+    merged.ravel()[mine] = at_ours
+    return merged, int(mine.size)
 
 
 def merge_verified(base: np.ndarray, ours: np.ndarray, head: np.ndarray) -> np.ndarray:

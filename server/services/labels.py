@@ -28,7 +28,7 @@ from ..db import AnnotationEvent, LabelSource, LabelVersion, Scan, ScanStatus
 from ..db.session import begin_write, rows_affected
 from ..errors import Conflict, Invalid, NotFound, StaleVersion
 from ..schemas.labels import AcceptRequest, Region
-from ..storage import Storage
+from ..storage import BlobWriter, Storage
 from . import artefacts as artefacts_service
 from . import label_merge
 from . import predictions as predictions_service
@@ -301,7 +301,7 @@ def _append(
     n_valid = max(int(np.count_nonzero(valid)), 1)
     labelled = int(np.count_nonzero(valid & (mask != UNLABELLED)))
     mask_bytes = mask_png if mask_png is not None else encode_png(mask)
-    verified_bytes = None
+    verified_bytes, verified_sha = None, None
     if verified is None:  # unchanged: the head's mask and count
         verified_sha = None if head_row is None else head_row.verified_sha256
         n_verified = 0 if head_row is None else head_row.verified_pixels
@@ -309,42 +309,79 @@ def _append(
         verified_bytes = encode_png(verified.astype(np.uint8))
         n_verified = int(np.count_nonzero(valid & verified))
     counts = class_counts(mask) if counts is None else counts
+    # The files are written and fsynced before the transaction and renamed into place only by a
+    # save that won the conditional UPDATE (a lost race stores nothing): the head's row lock, or
+    # SQLite's write lock, is held for the rename, not the disk flush.
+    writers = [storage.writer() for _ in range(1 if verified_bytes is None else 2)]
+    try:
+        for w, data in zip(writers, [mask_bytes, verified_bytes], strict=False):
+            w.write(data or b"")
+            w.sync()
+        row = _insert(
+            session,
+            scan=scan,
+            head_version=head_version,
+            writers=writers,
+            verified_sha=verified_sha,
+            fractions=(labelled / n_valid, n_verified / n_valid),
+            values={
+                "class_counts": {str(i): n for i, n in enumerate(counts) if n},
+                "labelled_pixels": labelled,
+                "verified_pixels": n_verified,
+                **fields,
+            },
+            edit=edit,
+            changed=changed,
+        )
+    finally:
+        for w in writers:
+            w.discard()
+    if row is not None:
+        _recent.put(row.mask_sha256, mask)
+    return row
 
+
+def _insert(
+    session: Session,
+    *,
+    scan: Scan,
+    head_version: int,
+    writers: list[BlobWriter],
+    verified_sha: str | None,
+    fractions: tuple[float, float],
+    values: dict[str, object],
+    edit: Edit | None,
+    changed: int,
+) -> LabelVersion | None:
+    """The write transaction of ``_append``: advance the head if it is still ``head_version``,
+    commit the blob writers (mask, then verified if given), insert the row; None if it moved."""
     begin_write(session)
     new = head_version + 1
     moved = session.execute(
         sa.update(Scan)
         .where(Scan.id == scan.id, Scan.head_version == head_version)
-        .values(
-            head_version=new,
-            labelled_fraction=labelled / n_valid,
-            verified_fraction=n_verified / n_valid,
-        )
+        .values(head_version=new, labelled_fraction=fractions[0], verified_fraction=fractions[1])
     )
     if rows_affected(moved) != 1:
         session.rollback()
         return None
-    # Only a save that won the conditional UPDATE stores its files (a lost race writes nothing);
-    # inside the transaction, so a failed write leaves no version pointing at a missing blob.
-    mask_blob = storage.put_bytes(mask_bytes)
-    if verified_bytes is not None:
-        verified_sha = storage.put_bytes(verified_bytes).sha256
+    # inside the transaction, so a failed rename leaves no version pointing at a missing blob
+    mask_sha = writers[0].commit().sha256
+    if len(writers) > 1:
+        verified_sha = writers[1].commit().sha256
     row = LabelVersion(
         scan_id=scan.id,
         version=new,
         parent_version=head_version or None,
-        mask_sha256=mask_blob.sha256,
+        mask_sha256=mask_sha,
         verified_sha256=verified_sha,
-        class_counts={str(i): n for i, n in enumerate(counts) if n},
-        labelled_pixels=labelled,
-        verified_pixels=n_verified,
-        **fields,
+        **values,
     )
     session.add(row)
     if edit is not None:
         session.add(
             AnnotationEvent(
-                user_id=fields["author_id"],
+                user_id=values["author_id"],
                 scan_id=scan.id,
                 label_version=new,
                 tool=edit.tool,
@@ -358,7 +395,6 @@ def _append(
         session.rollback()
         return None
     scan.head_version = new
-    _recent.put(mask_blob.sha256, mask)
     return row
 
 
