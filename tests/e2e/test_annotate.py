@@ -1,5 +1,6 @@
 """The annotate view in a real browser against the real server: paint, undo, redo, save, reload;
-the 409 conflict flow between two browser contexts; the draft surviving a server crash."""
+disjoint saves merged by the server and the 409 conflict flow between two browser contexts; the
+draft surviving a server crash."""
 
 from __future__ import annotations
 
@@ -97,6 +98,41 @@ def test_paint_undo_redo_save_reload(seeded: Seeded, browser: Any) -> None:
     ctx.close()
 
 
+def test_disjoint_saves_are_merged_by_the_server(seeded: Seeded, browser: Any) -> None:
+    """Two people paint apart on one scan: the second save is a compact PATCH on a stale base,
+    merged by the server (no conflict panel), and its canvas then shows the first one's work."""
+    mine_ctx = browser.new_context(viewport=VIEW)
+    theirs_ctx = browser.new_context(viewport=VIEW)
+    mine = login(mine_ctx, seeded.server, "ana")
+    open_scan(mine, seeded)
+    mine.keyboard.press("5")
+    stroke(mine, 60, 40, 80)
+
+    theirs = login(theirs_ctx, seeded.server, "bob")
+    open_scan(theirs, seeded)
+    theirs.keyboard.press("4")
+    stroke(theirs, 70, 250, 300)
+    theirs.keyboard.press("Control+s")
+    wait_saved(theirs)
+    _, their_version = seeded.mask()
+    assert label_at(mine, 70, 275) != 4  # not on my canvas yet
+
+    methods: list[str] = []
+    labels_url = f"/scans/{seeded.scan['id']}/labels"
+    mine.on("request", lambda r: methods.append(r.method) if r.url.endswith(labels_url) else None)
+    mine.keyboard.press("Control+s")
+    wait_saved(mine)
+    assert "PATCH" in methods and "PUT" not in methods  # only the stroke's box went up
+    assert mine.is_hidden("#conflict-panel")
+    mask, version = seeded.mask()
+    assert version == their_version + 1
+    assert (mask[60, 45:76] == 5).all() and (mask[70, 255:296] == 4).all()
+    assert label_at(mine, 70, 275) == 4  # the merged head is what I see now
+    assert mine.evaluate("window.__annotate.version()") == version
+    mine_ctx.close()
+    theirs_ctx.close()
+
+
 def test_conflict_shows_changes_and_merges(seeded: Seeded, browser: Any) -> None:
     mine_ctx = browser.new_context(viewport=VIEW)
     theirs_ctx = browser.new_context(viewport=VIEW)
@@ -108,7 +144,7 @@ def test_conflict_shows_changes_and_merges(seeded: Seeded, browser: Any) -> None
     theirs = login(theirs_ctx, seeded.server, "bob")
     open_scan(theirs, seeded)
     theirs.keyboard.press("4")
-    stroke(theirs, 120, 250, 300)
+    stroke(theirs, 112, 50, 120)  # over my stroke, another class: a real conflict
     theirs.keyboard.press("Control+s")
     wait_saved(theirs)
     _, their_version = seeded.mask()
@@ -125,7 +161,7 @@ def test_conflict_shows_changes_and_merges(seeded: Seeded, browser: Any) -> None
     wait_saved(mine)
     mask, version = seeded.mask()
     assert version == their_version + 1
-    assert (mask[110, 45:76] == 5).all() and (mask[120, 255:296] == 4).all()
+    assert (mask[110, 45:76] == 5).all() and (mask[112, 85:116] == 4).all()
     mine_ctx.close()
     theirs_ctx.close()
 

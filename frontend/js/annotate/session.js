@@ -1,14 +1,16 @@
 // @ts-check
 /**
  * The editing session of one scan's mask: the version it is based on, saving (Ctrl+S and
- * autosave) with If-Match, the 409 conflict flow (merge theirs-then-mine or reload, never a
- * silent overwrite), the local IndexedDB draft that survives a closed tab, a crash or the server
+ * autosave) with If-Match as a compact patch of the changed box (the server merges it onto a newer
+ * head and the session then shows that head), the 409 conflict flow for pixels both sides changed
+ * (merge theirs-then-mine or reload, never a silent overwrite), the local IndexedDB draft that survives a closed tab, a crash or the server
  * being down, and retries while the server is unreachable.
  */
 
 import * as api from "../api.js";
 import { dropDraft, loadDraft, saveDraft } from "../drafts.js";
 import { mergeTheirsThenMine, summariseConflict } from "../merge.js";
+import { changedBox, PATCH_MAX_SHARE, savePatch } from "./compact.js";
 
 /** @typedef {"clean"|"dirty"|"saving"|"saved"|"offline"|"conflict"|"error"} SaveState */
 /**
@@ -25,6 +27,7 @@ export class LabelSession {
    *   onState: (s: SaveState, text: string) => void,
    *   onConflict: (c: Conflict) => void,
    *   onSaved?: (v: api.LabelVersion) => void,
+   *   onMerged?: (v: api.LabelVersion) => void,
    *   autosaveMs?: number}} opts
    */
   constructor(opts) {
@@ -35,6 +38,7 @@ export class LabelSession {
     this.onState = opts.onState;
     this.onConflict = opts.onConflict;
     this.onSaved = opts.onSaved || (() => {});
+    this.onMerged = opts.onMerged || (() => {});
     this.autosaveMs = opts.autosaveMs ?? 30000;
     /** @type {Uint8Array} mask of baseVersion */
     this.base = new Uint8Array(0);
@@ -141,12 +145,17 @@ export class LabelSession {
     this.onState("saving", "saving…");
     try {
       const verified = await this._verified();
-      const row = await api.saveLabels(this.scanId, {
-        mask: snapshot, verified, height: this.buffer.height, width: this.buffer.width, baseVersion: this.baseVersion,
-        tool: effort.tool, activeSeconds: effort.activeSeconds,
-      });
+      const { height, width } = this.buffer;
+      const box = changedBox(this.base, snapshot, height, width);
+      const small = box && (box.row1 - box.row0) * (box.col1 - box.col0) <= PATCH_MAX_SHARE * height * width;
+      const common = { mask: snapshot, verified, baseVersion: this.baseVersion, tool: effort.tool, activeSeconds: effort.activeSeconds };
+      /** @type {api.LabelVersion & {merged?: boolean}} */
+      const row = box && small
+        ? await savePatch(this.scanId, { ...common, width, box })
+        : await api.saveLabels(this.scanId, { ...common, height, width });
       this.effort.reset();
       this.base = snapshot;
+      if (row.merged) await this._takeMerged(snapshot, row);
       this.baseVersion = row.version;
       this.savedSeq = seq;
       this._retryMs = 0;
@@ -170,6 +179,18 @@ export class LabelSession {
     } finally {
       this.saving = false;
     }
+  }
+
+  /**
+   * The server laid this save onto a newer head: fetch that version and keep the edits made
+   * since `snapshot` on top of it, so the canvas shows the others' work and the next save's base
+   * is what the server has. @param {Uint8Array} snapshot @param {api.LabelVersion} row
+   */
+  async _takeMerged(snapshot, row) {
+    const theirs = await api.versionMask(this.scanId, row.version);
+    this.buffer.data.set(mergeTheirsThenMine(snapshot, this.buffer.data, theirs));
+    this.base = theirs;
+    this.onMerged(row);
   }
 
   async _enterConflict() {

@@ -158,6 +158,12 @@ export async function mount(root, { id, query }) {
       });
     },
     onSaved: (row) => { if (reviewId) reviewBox.dataset.version = String(row.version); },
+    onMerged: (row) => {
+      paintIds(labelCanvas, buffer.data, labelPalette);
+      repaintError();
+      scheduleMinimap();
+      toast(`Saved as v${row.version}, merged with the work saved since`);
+    },
   });
 
   const [bitmap, draft, problems] = await Promise.all([
