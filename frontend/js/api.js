@@ -239,9 +239,23 @@ export async function versionMask(scanId, version) {
  * @returns {Promise<ReviewItem[]>}
  */
 export function reviewQueue(filters = {}) {
+  return json(`/review?${reviewQuery(filters)}`);
+}
+/**
+ * One page of the queue and how many items match the filters in all (X-Total-Count).
+ * @param {{project_id?:number|null, scan_id?:number|null, status?:string|null, mine?:boolean, limit?:number}} [filters]
+ * @returns {Promise<{items: ReviewItem[], total: number}>}
+ */
+export async function reviewPage(filters = {}) {
+  const res = await request(`/review?${reviewQuery(filters)}`);
+  const items = await res.json();
+  return { items, total: Number(res.headers.get("X-Total-Count") ?? items.length) };
+}
+/** @param {Record<string, unknown>} filters */
+function reviewQuery(filters) {
   const q = new URLSearchParams({ sort: "-score" });
   for (const [k, v] of Object.entries(filters)) if (v !== null && v !== undefined && v !== "" && v !== false) q.set(k, String(v));
-  return json(`/review?${q}`);
+  return q;
 }
 /** @param {number} itemId @returns {Promise<ReviewItem>} */
 export const claimReview = (itemId) => json(`/review/${itemId}/claim`, { method: "POST" });

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, status
+from fastapi import APIRouter, Header, Query, Response, status
 
 from ..db import ReviewStatus, Role
 from ..deps import AnnotatorUser, BodyCurator, ItemCurator, ItemMember, SessionDep, StorageDep
@@ -30,6 +30,7 @@ CONFLICT: Responses = {
 
 @router.get("", response_model=list[ReviewItemRead])
 def list_items(
+    response: Response,
     user: AnnotatorUser,
     session: SessionDep,
     project_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
@@ -46,8 +47,9 @@ def list_items(
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[ReviewItemRead]:
     """The queue, most uncertain first by default, across the scans of the user's projects
-    (a ``project_id`` the user is not a member of is a 404)."""
-    items = service.list_items(
+    (a ``project_id`` the user is not a member of is a 404). ``X-Total-Count`` says how many
+    items match the filters in all, beyond this page."""
+    items, total = service.list_items(
         session,
         user=user,
         project_id=project_id,
@@ -60,6 +62,7 @@ def list_items(
         limit=limit,
         offset=offset,
     )
+    response.headers["X-Total-Count"] = str(total)
     return [service.to_read(i) for i in items]
 
 

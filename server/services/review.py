@@ -127,8 +127,9 @@ def list_items(
     sort: ReviewSort = "-score",
     limit: int = 50,
     offset: int = 0,
-) -> list[ReviewItem]:
-    """Items of the projects ``user`` is a member of; NotFound for a ``project_id`` they are not."""
+) -> tuple[list[ReviewItem], int]:
+    """One page of the items of the projects ``user`` is a member of, and how many match in all;
+    NotFound for a ``project_id`` they are not."""
     q = sa.select(ReviewItem)
     if project_id is not None:
         members_service.require(session, user=user, project_id=project_id)
@@ -147,8 +148,9 @@ def list_items(
         q = q.where(ReviewItem.score >= min_score)
     if class_id is not None:
         q = q.where(ReviewItem.majority_class == class_id)
+    total = session.scalar(sa.select(sa.func.count()).select_from(q.subquery())) or 0
     q = q.order_by(_ORDER[sort], ReviewItem.id).limit(limit).offset(offset)
-    return list(session.scalars(q))
+    return list(session.scalars(q)), int(total)
 
 
 def get_item(session: Session, *, item_id: int) -> ReviewItem:

@@ -16,6 +16,8 @@ import { colormapLut, robustMax } from "../colormap.js";
 import { currentProject, projectPicker, rememberProject } from "./projects.js";
 
 const CROP_W = 168;
+/** Items fetched per page of the queue (the count above it is the real total). */
+const PAGE = 200;
 
 /**
  * "Regions ranked by …": for curators a choice of the project's review map (PATCH the project;
@@ -143,6 +145,7 @@ export async function mount(root, { id }) {
 
   /** @type {api.ReviewItem[]} */
   let items = [];
+  let total = 0;
   let selected = 0;
 
   /** @param {number} scanId @returns {Promise<CropSource>} */
@@ -204,7 +207,9 @@ export async function mount(root, { id }) {
   function render() {
     const shown = visible();
     selected = Math.min(selected, Math.max(0, shown.length - 1));
-    count.textContent = `${shown.length} item${shown.length === 1 ? "" : "s"}`;
+    // the filters' real total, not the page's length; the class filter works on the page
+    const n = classFilter.value === "" ? total : shown.length;
+    count.textContent = `${n} item${n === 1 ? "" : "s"}` + (total > items.length ? ` (the ${items.length} most uncertain shown)` : "");
     list.replaceChildren(...shown.map((item, k) => {
       const s = scanById.get(item.scan_id);
       const crops = h("div", { class: "crops" });
@@ -227,6 +232,7 @@ export async function mount(root, { id }) {
         h("span", {}, s ? s.name : `scan ${item.scan_id}`),
         h("span", { class: "muted small" }, `rows ${r.row0}–${r.row1}, cols ${r.col0}–${r.col1}`),
         h("span", { class: `status ${item.status}` }, item.resolution ? `${item.status}: ${item.resolution}` : item.status),
+        item.note ? h("span", { class: "muted small note" }, `note: ${item.note}`) : null,
         majority),
       h("div", { class: "actions" },
         h("button", { class: "primary", "data-action": "accept", title: tip("Accept the pseudo-label in this region", ["a"]), onclick: () => act("accept", item) }, "Accept"),
@@ -245,10 +251,10 @@ export async function mount(root, { id }) {
 
   async function refresh() {
     try {
-      items = await api.reviewQueue({
+      ({ items, total } = await api.reviewPage({
         project_id: project?.id, scan_id: scanFilter.value ? Number(scanFilter.value) : null,
-        status: statusFilter.value || null, mine: mineFilter.checked, limit: 200,
-      });
+        status: statusFilter.value || null, mine: mineFilter.checked, limit: PAGE,
+      }));
     } catch (e) {
       list.replaceChildren(h("li", { class: "error" }, errorText(e)));
       return;
@@ -268,13 +274,19 @@ export async function mount(root, { id }) {
         toast(userId ? "Assigned" : "Unassigned");
         return refresh();
       }
+      /** @type {string|null} */
+      let note = "";
+      if (action === "skip") {
+        note = window.prompt("Skip this region: a note for the others (why it is not worth labelling)", "");
+        if (note === null) return;  // cancelled
+      }
       if (item.status === "open" && !(curator && action === "skip")) await api.claimReview(item.id);
       if (action === "correct") {
         const r = item.region;
         location.hash = `#/scan/${item.scan_id}?review=${item.id}&r0=${r.row0}&c0=${r.col0}&r1=${r.row1}&c1=${r.col1}`;
         return;
       }
-      if (action === "skip") await api.resolveReview(item.id, { resolution: "skipped" });
+      if (action === "skip") await api.resolveReview(item.id, { resolution: "skipped", ...(note.trim() ? { note: note.trim().slice(0, 2000) } : {}) });
       else await acceptItem(item);
       toast(action === "accept" ? "Accepted: the pseudo-label is saved in the region" : "Skipped");
       await refresh();

@@ -1,0 +1,115 @@
+"""Reading label versions: one version, the head, the history, a version's mask and verified
+pixels (recent masks kept decoded), and the empty mask of a scan before its first save."""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+
+import numpy as np
+import sqlalchemy as sa
+from PIL import Image
+from sqlalchemy.orm import Session
+
+from spherelabel.scan import UNLABELLED
+
+from ..db import LabelVersion, Scan, ScanStatus
+from ..errors import Conflict, NotFound
+from ..storage import Storage
+from . import artefacts as artefacts_service
+from . import projects as projects_service
+
+
+def get_version(session: Session, *, scan_id: int, version: int) -> LabelVersion:
+    row = session.scalar(
+        sa.select(LabelVersion).where(
+            LabelVersion.scan_id == scan_id, LabelVersion.version == version
+        )
+    )
+    if row is None:
+        raise NotFound(f"scan {scan_id} has no label version {version}")
+    return row
+
+
+def head(session: Session, scan: Scan) -> LabelVersion | None:
+    if scan.head_version == 0:
+        return None
+    return get_version(session, scan_id=scan.id, version=scan.head_version)
+
+
+def history(session: Session, *, scan_id: int, limit: int, offset: int) -> list[LabelVersion]:
+    q = (
+        sa.select(LabelVersion)
+        .where(LabelVersion.scan_id == scan_id)
+        .order_by(LabelVersion.version.desc())
+        .limit(limit)
+        .offset(offset)
+    )
+    return list(session.scalars(q))
+
+
+def require_ready(scan: Scan) -> tuple[int, int]:
+    if scan.status is not ScanStatus.ready or scan.height is None or scan.width is None:
+        raise Conflict(
+            f"scan {scan.id} is {scan.status.value}: labels need its maps (wait for the ingest)",
+            code="scan_not_ready",
+        )
+    return scan.height, scan.width
+
+
+def empty_mask(storage: Storage, session: Session, scan: Scan) -> np.ndarray:
+    """The mask before any version: 255 (unlabelled) where a point is, Void where none."""
+    shape = require_ready(scan)
+    blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
+    valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
+    void = projects_service.class_schema(scan.project).void
+    return np.where(valid, UNLABELLED, UNLABELLED if void is None else void).astype(np.uint8)
+
+
+def load_mask(storage: Storage, row: LabelVersion) -> np.ndarray:
+    with Image.open(storage.path(row.mask_sha256)) as img:
+        return np.asarray(img, dtype=np.uint8)
+
+
+class _RecentMasks:
+    """Decoded masks of recent versions by blob SHA-256 (read-only; blobs never change), so a
+    save compares against its base version without decoding its PNG again."""
+
+    def __init__(self, size: int) -> None:
+        self._size = size
+        self._items: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, storage: Storage, row: LabelVersion) -> np.ndarray:
+        with self._lock:
+            mask = self._items.get(row.mask_sha256)
+            if mask is not None:
+                self._items.move_to_end(row.mask_sha256)
+                return mask
+        mask = load_mask(storage, row)
+        self.put(row.mask_sha256, mask)
+        return mask
+
+    def put(self, sha256: str, mask: np.ndarray) -> None:
+        mask = mask.copy()
+        mask.setflags(write=False)
+        with self._lock:
+            self._items[sha256] = mask
+            self._items.move_to_end(sha256)
+            while len(self._items) > self._size:
+                self._items.popitem(last=False)
+
+
+recent_masks = _RecentMasks(32)  # 32 × 540 × 1440 bytes ≈ 25 MB per process
+
+
+def load_verified(storage: Storage, row: LabelVersion | None, shape: tuple[int, int]) -> np.ndarray:
+    if row is None or row.verified_sha256 is None:
+        return np.zeros(shape, dtype=bool)
+    with Image.open(storage.path(row.verified_sha256)) as img:
+        return np.asarray(img, dtype=np.uint8) > 0
+
+
+def mask_of(storage: Storage, session: Session, scan: Scan, row: LabelVersion | None) -> np.ndarray:
+    """(H, W) uint8 content of a version (read-only), the empty mask for None (version 0)."""
+    return recent_masks.get(storage, row) if row is not None else empty_mask(storage, session, scan)

@@ -1,0 +1,336 @@
+"""Saving label versions: append-only, never a lost update, merged onto a newer head.
+
+A save names the version it was based on. It advances ``scans.head_version`` with
+``UPDATE scans SET head_version = head + 1 WHERE id = :id AND head_version = head`` in the
+transaction that inserts the version, so if someone saved in between no row matches; the unique
+(scan_id, version) constraint backs this up, across processes and on PostgreSQL. When the head is
+past the base, the save's changes are merged onto it (``label_merge``); a strict save is refused
+with 409 and the current version instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sqlalchemy as sa
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from spherelabel.scan import UNLABELLED
+
+from ..db import AnnotationEvent, LabelSource, LabelVersion, Scan
+from ..db.session import begin_write, rows_affected
+from ..errors import NotFound, StaleVersion
+from ..storage import BlobWriter, Storage
+from . import artefacts as artefacts_service
+from . import label_merge
+from .label_files import class_counts, encode_png
+from .label_history import get_version, load_verified, mask_of, recent_masks, require_ready
+
+
+@dataclass
+class Edit:
+    """Annotation effort attached to a save (becomes an annotation event)."""
+
+    tool: str
+    active_seconds: float
+
+
+_MERGE_ATTEMPTS = 3  # the first unlocked; the next ones hold the head's lock, so they win
+
+
+def save_version(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    base_version: int,
+    mask: np.ndarray,
+    verified: np.ndarray | None,
+    author_id: int | None,
+    source: LabelSource,
+    message: str = "",
+    reverted_from: int | None = None,
+    model_version_id: int | None = None,
+    edit: Edit | None = None,
+    mask_png: bytes | None = None,
+    counts: list[int] | None = None,
+    merge: bool = False,
+) -> LabelVersion:
+    """Append a version after the head; ``mask`` was edited from ``base_version``.
+
+    On the head's own version the mask is stored as it is. If others saved since: with
+    ``merge`` the pixels it changed against its base are laid onto the head (MergeConflict, 409,
+    where both sides changed a pixel differently; the new row's parent is the head it was merged
+    onto), without it StaleVersion (409). Each attempt ends in a conditional UPDATE of the head
+    in the transaction that inserts the row, so no update is ever lost.
+
+    Args:
+        mask: (H, W) uint8 class ids, 255 = unlabelled (already validated).
+        verified: (H, W) bool pixels a person checked; None keeps the base version's (merged:
+            the head's).
+        mask_png: ``mask`` already encoded as an 8-bit grey PNG (``storable_png``), stored as is.
+        counts: the 256-bin histogram of ``mask`` if the caller has it (``decode_mask``).
+    """
+    shape = require_ready(scan)
+    if not merge or base_version > scan.head_version:
+        check_base(scan, base_version)
+    base_row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
+    blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
+    valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
+    head_version = scan.head_version
+    for attempt in range(_MERGE_ATTEMPTS):
+        # The first attempt prepares outside any lock and wins only if the head did not move
+        # meanwhile; a retry takes the head's lock first (SQLite: BEGIN IMMEDIATE, PostgreSQL:
+        # the scan row FOR UPDATE) and merges under it, so busy scans do not spin.
+        locked = merge and attempt > 0
+        if locked:
+            head_version = _lock_head(session, scan.id)
+        try:
+            row = _attempt(
+                session,
+                storage,
+                scan=scan,
+                shape=shape,
+                valid=valid,
+                base_row=base_row,
+                base_version=base_version,
+                head_version=head_version,
+                mask=mask,
+                verified=verified,
+                edit=edit,
+                mask_png=mask_png if attempt == 0 else None,
+                counts=counts if attempt == 0 else None,
+                locked=locked,
+                fields={
+                    "author_id": author_id,
+                    "source": source,
+                    "reverted_from": reverted_from,
+                    "model_version_id": model_version_id,
+                    "message": message,
+                },
+            )
+        except BaseException:
+            if locked:
+                session.rollback()
+            raise
+        if row is not None:
+            return row
+        current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
+        if current is None:
+            raise NotFound(f"scan {scan.id} does not exist")
+        if not merge:
+            _stale(scan.id, current)
+        head_version = current
+    _stale(scan.id, head_version)
+    raise AssertionError  # unreachable: _stale raises
+
+
+def _lock_head(session: Session, scan_id: int) -> int:
+    """Start the write transaction holding the scan's head: its current version."""
+    begin_write(session)
+    head = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan_id).with_for_update())
+    if head is None:
+        session.rollback()
+        raise NotFound(f"scan {scan_id} does not exist")
+    return int(head)
+
+
+def _attempt(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    shape: tuple[int, int],
+    valid: np.ndarray,
+    base_row: LabelVersion | None,
+    base_version: int,
+    head_version: int,
+    mask: np.ndarray,
+    verified: np.ndarray | None,
+    edit: Edit | None,
+    mask_png: bytes | None,
+    counts: list[int] | None,
+    locked: bool,
+    fields: dict[str, object],
+) -> LabelVersion | None:
+    """One try of ``save_version`` onto ``head_version``: merged if it is past the base."""
+    head_row = base_row
+    out, out_verified, changed = mask, verified, None
+    if head_version == base_version:
+        if edit is not None:
+            changed = int(np.count_nonzero(mask_of(storage, session, scan, base_row) != mask))
+    else:
+        head_row = get_version(session, scan_id=scan.id, version=head_version)
+        out, changed = label_merge.three_way(
+            mask_of(storage, session, scan, base_row),
+            mask,
+            recent_masks.get(storage, head_row),
+            scan_id=scan.id,
+            base_version=base_version,
+            head_version=head_version,
+        )
+        if verified is not None:
+            out_verified = label_merge.merge_verified(
+                load_verified(storage, base_row, shape),
+                verified,
+                load_verified(storage, head_row, shape),
+            )
+        mask_png = counts = None
+    return _append(
+        session,
+        storage,
+        scan=scan,
+        head_row=head_row,
+        head_version=head_version,
+        mask=out,
+        verified=out_verified,
+        valid=valid,
+        fields=fields,
+        edit=edit if changed is not None else None,
+        changed=changed or 0,
+        mask_png=mask_png,
+        counts=counts,
+        locked=locked,
+    )
+
+
+def _append(
+    session: Session,
+    storage: Storage,
+    *,
+    scan: Scan,
+    head_row: LabelVersion | None,
+    head_version: int,
+    mask: np.ndarray,
+    verified: np.ndarray | None,
+    valid: np.ndarray,
+    fields: dict[str, object],
+    edit: Edit | None,
+    changed: int,
+    mask_png: bytes | None,
+    counts: list[int] | None,
+    locked: bool,
+) -> LabelVersion | None:
+    """Insert version ``head_version + 1`` if the head is still ``head_version``, else None
+    (``locked``: the write transaction holding the head is open already).
+
+    ``mask``, ``verified``: the final (H, W) content; ``valid``: (H, W) bool pixels with a point.
+    """
+    n_valid = max(int(np.count_nonzero(valid)), 1)
+    labelled = int(np.count_nonzero(valid & (mask != UNLABELLED)))
+    mask_bytes = mask_png if mask_png is not None else encode_png(mask)
+    verified_bytes, verified_sha = None, None
+    if verified is None:  # unchanged: the head's mask and count
+        verified_sha = None if head_row is None else head_row.verified_sha256
+        n_verified = 0 if head_row is None else head_row.verified_pixels
+    else:
+        verified_bytes = encode_png(verified.astype(np.uint8))
+        n_verified = int(np.count_nonzero(valid & verified))
+    counts = class_counts(mask) if counts is None else counts
+    # The files are written and fsynced before the transaction and renamed into place only by a
+    # save that won the conditional UPDATE (a lost race stores nothing): the head's row lock, or
+    # SQLite's write lock, is held for the rename, not the disk flush.
+    writers = [storage.writer() for _ in range(1 if verified_bytes is None else 2)]
+    try:
+        for w, data in zip(writers, [mask_bytes, verified_bytes], strict=False):
+            w.write(data or b"")
+            w.sync()
+        row = _insert(
+            session,
+            scan=scan,
+            head_version=head_version,
+            writers=writers,
+            verified_sha=verified_sha,
+            fractions=(labelled / n_valid, n_verified / n_valid),
+            values={
+                "class_counts": {str(i): n for i, n in enumerate(counts) if n},
+                "labelled_pixels": labelled,
+                "verified_pixels": n_verified,
+                **fields,
+            },
+            edit=edit,
+            changed=changed,
+            locked=locked,
+        )
+    finally:
+        for w in writers:
+            w.discard()
+    if row is not None:
+        recent_masks.put(row.mask_sha256, mask)
+    return row
+
+
+def _insert(
+    session: Session,
+    *,
+    scan: Scan,
+    head_version: int,
+    writers: list[BlobWriter],
+    verified_sha: str | None,
+    fractions: tuple[float, float],
+    values: dict[str, object],
+    edit: Edit | None,
+    changed: int,
+    locked: bool,
+) -> LabelVersion | None:
+    """The write transaction of ``_append``: advance the head if it is still ``head_version``,
+    commit the blob writers (mask, then verified if given), insert the row; None if it moved."""
+    if not locked:
+        begin_write(session)
+    new = head_version + 1
+    moved = session.execute(
+        sa.update(Scan)
+        .where(Scan.id == scan.id, Scan.head_version == head_version)
+        .values(head_version=new, labelled_fraction=fractions[0], verified_fraction=fractions[1])
+    )
+    if rows_affected(moved) != 1:
+        session.rollback()
+        return None
+    # inside the transaction, so a failed rename leaves no version pointing at a missing blob
+    mask_sha = writers[0].commit().sha256
+    if len(writers) > 1:
+        verified_sha = writers[1].commit().sha256
+    row = LabelVersion(
+        scan_id=scan.id,
+        version=new,
+        parent_version=head_version or None,
+        mask_sha256=mask_sha,
+        verified_sha256=verified_sha,
+        **values,
+    )
+    session.add(row)
+    if edit is not None:
+        session.add(
+            AnnotationEvent(
+                user_id=values["author_id"],
+                scan_id=scan.id,
+                label_version=new,
+                tool=edit.tool,
+                pixels_changed=changed,
+                active_seconds=edit.active_seconds,
+            )
+        )
+    try:
+        session.commit()
+    except IntegrityError:
+        session.rollback()
+        return None
+    scan.head_version = new
+    return row
+
+
+def check_base(scan: Scan, base_version: int) -> None:
+    """StaleVersion (409) now if ``base_version`` is not the scan's head: callers check before
+    reading or decoding anything. The conditional UPDATE of ``save_version`` still decides."""
+    if base_version != scan.head_version:
+        _stale(scan.id, scan.head_version)
+
+
+def _stale(scan_id: int, current: int) -> None:
+    raise StaleVersion(
+        f"scan {scan_id} is at label version {current}: someone saved since your base version;"
+        " reload, merge and save again",
+        current_version=current,
+    )
