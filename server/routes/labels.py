@@ -229,10 +229,18 @@ def history(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
 ) -> list[LabelVersionRead]:
-    """Every saved version, newest first."""
+    """Every saved version, newest first, with its author's name and the tool and pixels changed
+    of its edit (when the save recorded one)."""
     scans_service.get_scan(session, scan_id=scan_id)
     rows = service.history(session, scan_id=scan_id, limit=limit, offset=offset)
-    return [LabelVersionRead.model_validate(r) for r in rows]
+    known = service.provenance(session, scan_id=scan_id, versions=[r.version for r in rows])
+    out = []
+    for r in rows:
+        read = LabelVersionRead.model_validate(r)
+        p = known[r.version]
+        read.author, read.tool, read.pixels_changed = p.author, p.tool, p.pixels_changed
+        out.append(read)
+    return out
 
 
 @router.get("/versions/{version}", response_model=LabelVersionRead, responses=NOT_FOUND)

@@ -61,6 +61,11 @@ class LabelVersionRead(BaseModel):
     based_on: int | None = Field(
         None, description="a save's answer: the base version it named (If-Match)"
     )
+    author: str | None = Field(None, description="history: the author's name")
+    tool: str | None = Field(None, description="history: the tool of the edit (brush, fill, …)")
+    pixels_changed: int | None = Field(
+        None, description="history: pixels the edit changed against its base version"
+    )
     merged: bool = Field(
         False, description="a save's answer: merged onto a head (parent_version) past its base"
     )

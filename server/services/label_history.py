@@ -1,10 +1,12 @@
-"""Reading label versions: one version, the head, the history, a version's mask and verified
-pixels (recent masks kept decoded), and the empty mask of a scan before its first save."""
+"""Reading label versions: one version, the head, the history (who saved each, the tool and
+pixels of its edit), a version's mask and verified pixels (recent masks kept decoded), and the
+empty mask of a scan before its first save."""
 
 from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
 import sqlalchemy as sa
@@ -13,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from spherelabel.scan import UNLABELLED
 
-from ..db import LabelVersion, Scan, ScanStatus
+from ..db import AnnotationEvent, LabelVersion, Scan, ScanStatus, User
 from ..errors import Conflict, NotFound
 from ..storage import Storage
 from . import artefacts as artefacts_service
@@ -46,6 +48,38 @@ def history(session: Session, *, scan_id: int, limit: int, offset: int) -> list[
         .offset(offset)
     )
     return list(session.scalars(q))
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Who saved a version and the edit it recorded (an annotation event), if any."""
+
+    author: str | None
+    tool: str | None
+    pixels_changed: int | None
+
+
+def provenance(session: Session, *, scan_id: int, versions: list[int]) -> dict[int, Provenance]:
+    """For each of ``versions`` of a scan: the author's name and the tool / pixels of its edit."""
+    if not versions:
+        return {}
+    authors = dict(
+        session.execute(
+            sa.select(LabelVersion.version, User.name)
+            .join(User, User.id == LabelVersion.author_id)
+            .where(LabelVersion.scan_id == scan_id, LabelVersion.version.in_(versions))
+        ).tuples()
+    )
+    edits = {
+        v: (tool, n)
+        for v, tool, n in session.execute(
+            sa.select(
+                AnnotationEvent.label_version, AnnotationEvent.tool, AnnotationEvent.pixels_changed
+            ).where(AnnotationEvent.scan_id == scan_id, AnnotationEvent.label_version.in_(versions))
+        ).tuples()
+        if v is not None
+    }
+    return {v: Provenance(authors.get(v), *(edits.get(v) or (None, None))) for v in versions}
 
 
 def require_ready(scan: Scan) -> tuple[int, int]:

@@ -29,6 +29,7 @@ from .label_history import history as history
 from .label_history import load_mask as load_mask
 from .label_history import load_verified as load_verified
 from .label_history import mask_of as mask_of
+from .label_history import provenance as provenance
 from .label_history import require_ready as require_ready
 from .label_save import Edit as Edit
 from .label_save import check_base as check_base

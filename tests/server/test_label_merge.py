@@ -241,3 +241,26 @@ def test_a_verified_patch_must_cover_the_mask_patch(
         headers={**annotator.headers, "If-Match": str(base)},
     )
     assert r.status_code == 422, r.text
+
+
+def test_history_names_author_tool_and_pixels_changed(
+    client: TestClient, annotator: Account, curator: Account, scan_id: int
+) -> None:
+    mask, base = current(client, annotator, scan_id)
+    mine, theirs = mask.copy(), mask.copy()
+    theirs[2:4, 2:12] = 1 if mask[2, 2] != 1 else 2  # 20 pixels
+    mine[6:9, 2:12] = 1 if mask[6, 2] != 1 else 2  # 30 pixels, merged onto theirs
+    assert put(client, curator, scan_id, base, theirs).status_code == 200  # type: ignore[attr-defined]
+    assert put(client, annotator, scan_id, base, mine).status_code == 200  # type: ignore[attr-defined]
+    r = client.get(f"/api/v1/scans/{scan_id}/labels/versions?limit=2", headers=annotator.headers)
+    newest, before = r.json()
+    assert (newest["author"], newest["tool"], newest["pixels_changed"]) == (
+        annotator.name,
+        "brush",
+        30,
+    )
+    assert (before["author"], before["tool"], before["pixels_changed"]) == (
+        curator.name,
+        "brush",
+        20,
+    )

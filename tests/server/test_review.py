@@ -233,3 +233,21 @@ def test_majority_class_filter_and_assignable_users(
     assert sorted(p["id"] for p in people) == sorted([annotator.id, curator.id])  # the members
     everywhere = client.get("/api/v1/users/assignable", headers=curator.headers).json()
     assert {annotator.id, curator.id} <= {p["id"] for p in everywhere}
+
+
+def test_the_queue_says_its_total_beyond_the_page(
+    client: TestClient, curator: Account, annotator: Account, synthetic_ply: Path
+) -> None:
+    scan = ready_scan(client, curator, synthetic_ply)
+    sid = int(scan["id"])  # type: ignore[arg-type]
+    made = add(client, curator, sid, [0.1 * k for k in range(1, 8)])
+    r = client.get("/api/v1/review", params={"scan_id": sid, "limit": 3}, headers=annotator.headers)
+    assert r.status_code == 200 and len(r.json()) == 3
+    assert r.headers["x-total-count"] == "7"
+    client.post(f"/api/v1/review/{made[0]['id']}/claim", headers=annotator.headers)
+    r = client.get(
+        "/api/v1/review",
+        params={"scan_id": sid, "status": "open", "limit": 2, "offset": 4},
+        headers=annotator.headers,
+    )
+    assert len(r.json()) == 2 and r.headers["x-total-count"] == "6"

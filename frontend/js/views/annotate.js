@@ -24,6 +24,7 @@ import { attachCanvas } from "../annotate/canvas.js";
 import { mountGuideline } from "../annotate/guideline.js";
 import { linkViewer } from "../annotate/link.js";
 import { scanInfo } from "../annotate/scaninfo.js";
+import { mountHistory } from "../annotate/history.js";
 
 /** @typedef {"pseudo"|"mi"|"entropy"|"labels"|"error"|"diff"} OverlayId */
 /** @type {Array<{id: OverlayId, label: string, key: string, opacity: number, visible: boolean, live?: boolean}>} */
@@ -54,7 +55,9 @@ export async function mount(root, { id, query }) {
   const history = new History();
   const effort = new Effort();
   const painter = new Painter(buffer, layers);
-  painter.classId = palette[0] ? palette[0].id : 0;
+  const classKey = `spherelabel.class.${project.id}`;  // the chosen class survives a reload
+  const kept = localStorage.getItem(classKey);
+  painter.classId = palette.find((c) => kept !== null && c.id === Number(kept))?.id ?? (palette[0] ? palette[0].id : 0);
   const vp = new Viewport(H, W);
 
   // -- DOM ----------------------------------------------------------------------------------
@@ -100,6 +103,7 @@ export async function mount(root, { id, query }) {
   const reviewId = query.get("review");
   const reviewBox = h("section", { class: "panel-box", hidden: !reviewId });
   const guidelineBox = h("details", { class: "panel-box guideline" });
+  const historyBox = /** @type {HTMLDetailsElement} */ (h("details", { class: "panel-box" }));
   mountGuideline(guidelineBox, project.id, { role: api.projectRole(user, members) || "" })  // the role in this project.catch((e) => toast(`Guideline: ${errorText(e)}`, "error"));
 
   root.append(h("div", { class: "annotate" },
@@ -114,7 +118,7 @@ export async function mount(root, { id, query }) {
     h("div", { class: "palette", role: "radiogroup", "aria-label": "Classes" }, ...classButtons),
     h("div", { class: "workspace" }, stage,
       h("aside", { class: "side" },
-        minimapCanvas, conflictPanel, draftPanel, reviewBox, guidelineBox, scanInfo(scan),
+        minimapCanvas, conflictPanel, draftPanel, reviewBox, guidelineBox, historyBox, scanInfo(scan),
         h("section", { class: "panel-box" }, h("h3", {}, "Under the cursor"), readout),
         h("section", { class: "panel-box" }, h("h3", {}, "Layers"),
           h("label", {}, "Base ", baseSelect),
@@ -157,13 +161,32 @@ export async function mount(root, { id, query }) {
         toggleDiff: () => toggleOverlay("diff"),
       });
     },
-    onSaved: (row) => { if (reviewId) reviewBox.dataset.version = String(row.version); },
+    onSaved: (row) => { if (reviewId) reviewBox.dataset.version = String(row.version); historyPanel.refresh(); },
     onMerged: (row) => {
       paintIds(labelCanvas, buffer.data, labelPalette);
       repaintError();
       scheduleMinimap();
       toast(`Saved as v${row.version}, merged with the work saved since`);
     },
+  });
+
+  const historyPanel = mountHistory(historyBox, id, {
+    version: () => session.baseVersion,
+    dirty: () => session.dirty,
+    show: (mask) => {  // that version's classes where it differs from the canvas
+      const ids = new Uint8Array(mask.length).fill(UNLABELLED);
+      for (let i = 0; i < mask.length; i++) if (mask[i] !== buffer.data[i]) ids[i] = mask[i];
+      paintIds(diffCanvas, ids, labelPalette);
+      available.diff = true;
+      overlayControls.diff.input.checked = true;
+      applyOverlay("diff");
+    },
+    hide: () => {
+      available.diff = session.conflict !== null;
+      overlayControls.diff.input.checked = false;
+      applyOverlay("diff");
+    },
+    reverted: async () => { await session.load(); afterReplace(); },
   });
 
   const [bitmap, draft, problems] = await Promise.all([
@@ -240,6 +263,7 @@ export async function mount(root, { id, query }) {
   /** @param {number} cid */
   function setClass(cid) {
     painter.classId = cid;
+    try { localStorage.setItem(classKey, String(cid)); } catch { /* private mode: not kept */ }
     for (const b of classButtons) b.setAttribute("aria-checked", String(Number(b.dataset.class) === cid));
     if (painter.tool === "eraser" || painter.tool === "picker") setTool("brush");
   }
