@@ -63,20 +63,21 @@ def provenance(session: Session, *, scan_id: int, versions: list[int]) -> dict[i
     """For each of ``versions`` of a scan: the author's name and the tool / pixels of its edit."""
     if not versions:
         return {}
-    authors = dict(
-        session.execute(
+    authors = {
+        v: name
+        for v, name in session.execute(
             sa.select(LabelVersion.version, User.name)
             .join(User, User.id == LabelVersion.author_id)
             .where(LabelVersion.scan_id == scan_id, LabelVersion.version.in_(versions))
-        ).tuples()
-    )
+        )
+    }
     edits = {
         v: (tool, n)
         for v, tool, n in session.execute(
             sa.select(
                 AnnotationEvent.label_version, AnnotationEvent.tool, AnnotationEvent.pixels_changed
             ).where(AnnotationEvent.scan_id == scan_id, AnnotationEvent.label_version.in_(versions))
-        ).tuples()
+        )
         if v is not None
     }
     return {v: Provenance(authors.get(v), *(edits.get(v) or (None, None))) for v in versions}
