@@ -35,6 +35,7 @@ from .routes import (
     layers,
     members,
     models,
+    presence,
     projects,
     review,
     scans,
@@ -54,6 +55,7 @@ ROUTERS = [
     scans.router,
     labels.router,
     events.router,
+    presence.router,
     layers.router,
     review.router,
     jobs.router,
@@ -144,7 +146,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_origins=settings.cors_origins,
             allow_methods=["*"],
             allow_headers=["*"],
-            expose_headers=["ETag", "X-Label-Version"],
+            expose_headers=["ETag", "X-Label-Version", "X-Total-Count"],
         )
     for router in ROUTERS:
         _document_roles(router)

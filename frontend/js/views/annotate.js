@@ -25,6 +25,7 @@ import { mountGuideline } from "../annotate/guideline.js";
 import { linkViewer } from "../annotate/link.js";
 import { scanInfo } from "../annotate/scaninfo.js";
 import { mountHistory } from "../annotate/history.js";
+import { startPresence } from "../annotate/presence.js";
 
 /** @typedef {"pseudo"|"mi"|"entropy"|"labels"|"error"|"diff"} OverlayId */
 /** @type {Array<{id: OverlayId, label: string, key: string, opacity: number, visible: boolean, live?: boolean}>} */
@@ -104,6 +105,9 @@ export async function mount(root, { id, query }) {
   const reviewBox = h("section", { class: "panel-box", hidden: !reviewId });
   const guidelineBox = h("details", { class: "panel-box guideline" });
   const historyBox = /** @type {HTMLDetailsElement} */ (h("details", { class: "panel-box" }));
+  // a heartbeat: who else has this scan open, and is painting (the session knows my last edit)
+  const presence = startPresence(id, () => session.lastEdit,
+    Number(query.get("presence") || localStorage.getItem("spherelabel.presenceMs") || 5000));
   mountGuideline(guidelineBox, project.id, { role: api.projectRole(user, members) || "" })  // the role in this project.catch((e) => toast(`Guideline: ${errorText(e)}`, "error"));
 
   root.append(h("div", { class: "annotate" },
@@ -114,7 +118,7 @@ export async function mount(root, { id, query }) {
       h("label", { class: "group" }, "Size ", sizeInput, sizeLabel),
       h("label", { class: "group" }, "Fill ", fillSelect),
       h("span", { class: "group" }, undoBtn, redoBtn, saveBtn, saveState),
-      h("span", { class: "spacer" }), viewer),
+      h("span", { class: "spacer" }), presence.el, viewer),
     h("div", { class: "palette", role: "radiogroup", "aria-label": "Classes" }, ...classButtons),
     h("div", { class: "workspace" }, stage,
       h("aside", { class: "side" },
@@ -487,6 +491,7 @@ export async function mount(root, { id, query }) {
       link.stop();
       canvasCtl.detach();
       session.close();
+      presence.stop();
       clearTimeout(minimapTimer);
     },
   };

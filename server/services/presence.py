@@ -1,0 +1,59 @@
+"""Presence: who has a scan open in the annotate view and who is painting it, from heartbeats.
+
+Each open annotate view sends a heartbeat every few seconds; it is a small file in the storage
+cache named by scan and user (overwritten, never an accumulating log), so every server process
+and replica sharing the data dir sees it, and no table is needed. A heartbeat older than
+``STALE_S`` means the person left. The cache may be emptied at any time: presence is advisory.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+
+from ..storage import Storage
+
+STALE_S = 30.0  # a view beats every few seconds: this long without one, the person has left
+PAINTING_S = 15.0  # painted within this long before the heartbeat: shown as painting
+
+
+@dataclass(frozen=True)
+class Present:
+    user_id: int
+    user: str
+    painting: bool
+    seen_s: float  # seconds since the last heartbeat
+
+
+def _key(scan_id: int, user_id: int) -> str:
+    return f"presence-{scan_id}-{user_id}.json"
+
+
+def beat(
+    storage: Storage, *, scan_id: int, user_id: int, user: str, painted_s_ago: float | None
+) -> None:
+    """Record that ``user`` has the scan open (``painted_s_ago``: since their last edit)."""
+    painting = painted_s_ago is not None and painted_s_ago <= PAINTING_S
+    body = {"user_id": user_id, "user": user, "painting": painting, "at": time.time()}
+    storage.put_cache(_key(scan_id, user_id), json.dumps(body).encode())
+
+
+def leave(storage: Storage, *, scan_id: int, user_id: int) -> None:
+    storage.cache_path(_key(scan_id, user_id)).unlink(missing_ok=True)
+
+
+def present(storage: Storage, *, scan_id: int, now: float | None = None) -> list[Present]:
+    """Everyone whose heartbeat for the scan is younger than ``STALE_S``, painting first."""
+    now = time.time() if now is None else now
+    out = []
+    for path in storage.cache_dir.glob(f"presence-{scan_id}-*.json"):
+        try:
+            body = json.loads(path.read_text())
+        except (OSError, ValueError):  # removed or being replaced meanwhile
+            continue
+        age = now - float(body.get("at", 0))
+        if 0 <= age <= STALE_S:
+            who = int(body["user_id"]), str(body["user"])
+            out.append(Present(*who, painting=bool(body["painting"]), seen_s=age))
+    return sorted(out, key=lambda p: (not p.painting, p.user))
