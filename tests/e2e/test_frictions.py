@@ -38,3 +38,38 @@ def test_the_chosen_class_survives_a_reload(seeded: Seeded, browser: Any) -> Non
     page.wait_for_function("window.__annotate !== undefined")
     assert page.get_attribute(checked, "data-class") == third
     ctx.close()
+
+
+COUNT_UNLABELLED = """() => { const a = window.__annotate; let n = 0, at = null;
+  for (let r = 0; r < 135; r++) for (let c = 0; c < 360; c++)
+    if (a.labelAt(r, c) === 255) { n++; if (!at && r > 40) at = [r, c]; }
+  return [n, at]; }"""
+
+
+def test_fill_on_unlabelled_is_bounded_and_asks_before_a_big_change(
+    seeded: Seeded, browser: Any
+) -> None:
+    ctx = browser.new_context(viewport=VIEW)
+    page = login(ctx, seeded.server, "ana")
+    page.goto(f"{seeded.server.url}/#/scan/{seeded.scan['id']}")
+    page.wait_for_function("window.__annotate !== undefined")
+    n0, at = page.evaluate(COUNT_UNLABELLED)
+    assert n0 > 20000 and at is not None  # an unbounded fill would take them all
+    page.keyboard.press("f")
+    page.select_option("#fill-mode", "class")
+    page.wait_for_timeout(500)  # the base map's pixels, which bound the fill
+    asked: list[str] = []
+
+    def dismiss(d: Any) -> None:
+        asked.append(d.message)
+        d.dismiss()
+
+    page.on("dialog", dismiss)
+    x, y = page.evaluate("([r, c]) => window.__annotate.toClient(r, c)", at)
+    page.mouse.click(x, y)
+    n1, _ = page.evaluate(COUNT_UNLABELLED)
+    if asked:  # a big region: asked first, and refused here, so nothing changed
+        assert "pixels" in asked[0] and n1 == n0
+    else:  # the connected region of similar features only
+        assert 0 < n0 - n1 <= 20000
+    ctx.close()

@@ -7,6 +7,7 @@
  */
 
 import { UNLABELLED } from "../labelbuffer.js";
+import { FILL_CONFIRM_PIXELS } from "./tools.js";
 
 /**
  * @typedef {Object} CanvasDeps
@@ -145,9 +146,16 @@ export function attachCanvas(d) {
         drag = { kind: "stroke", x, y, r, c };
         part(painter.segment(r, c, r, c));
         break;
-      case "fill":
-        commit(painter.fill(r, c));
+      case "fill": {
+        const ch = painter.fill(r, c);
+        if (ch && ch.index.length > FILL_CONFIRM_PIXELS
+          && !window.confirm(`This fill changes ${ch.index.length.toLocaleString()} pixels. Fill them?`)) {
+          painter.buffer.revert(ch);  // not drawn yet: nothing else to undo
+          break;
+        }
+        commit(ch);
         break;
+      }
       case "lasso":
         drag = { kind: "lasso", x, y, r, c };
         shape = [[r, c]];

@@ -12,6 +12,9 @@ import { UNLABELLED } from "../labelbuffer.js";
 /** @typedef {"brush"|"eraser"|"fill"|"polygon"|"lasso"|"accept"|"picker"} ToolId */
 /** @typedef {"pseudo"|"class"|"feature"} FillMode */
 
+/** A fill changing more pixels than this asks first (a click should not relabel the scan). */
+export const FILL_CONFIRM_PIXELS = 20000;
+
 /** @type {Array<{id: ToolId, label: string, keys: string[], icon: string}>} icon: an SVG path (16×16, stroked) */
 export const TOOLS = [
   { id: "brush", label: "Brush", keys: ["b"], icon: "M2.5 13.5c2.5 0 3.5-1 3.5-3l6.5-6.5 1.5 1.5-6.5 6.5c0 1.5-2 2-5 1.5z" },
@@ -26,7 +29,7 @@ export const TOOLS = [
 /** @type {Record<FillMode, string>} */
 export const FILL_MODES = {
   pseudo: "same pseudo-label region",
-  class: "same current class",
+  class: "same current class and similar features",
   feature: "similar feature colour",
 };
 
@@ -86,8 +89,19 @@ export class Painter {
         return dr * dr + dg * dg + db * db <= t2;
       };
     } else {
+      // same current class, bounded by similar features where the base map is loaded: one click
+      // on an unlabelled pixel fills the object under it, not every unlabelled pixel of the scan
       const v = labels[seed];
-      same = (_s, i) => labels[i] === v;
+      const f = this.features;
+      const t2 = this.tolerance * this.tolerance;
+      const sr = f ? f[seed * 4] : 0, sg = f ? f[seed * 4 + 1] : 0, sb = f ? f[seed * 4 + 2] : 0;
+      same = f
+        ? (_s, i) => {
+          if (labels[i] !== v) return false;
+          const dr = f[i * 4] - sr, dg = f[i * 4 + 1] - sg, db = f[i * 4 + 2] - sb;
+          return dr * dr + dg * dg + db * db <= t2;
+        }
+        : (_s, i) => labels[i] === v;
     }
     const locked = this.layers.locked;
     const region = locked ? (/** @type {number} */ s, /** @type {number} */ i) => !locked[i] && same(s, i) : same;

@@ -260,7 +260,7 @@ export async function mount(root, { id, query }) {
     cancelShape();
     for (const b of toolButtons) b.setAttribute("aria-pressed", String(b.dataset.tool === t));
     screen.dataset.tool = t;
-    if (t === "fill" && painter.fillMode === "feature") loadFeatures();
+    if (t === "fill" && painter.fillMode !== "pseudo") loadFeatures();  // both bound by features
     drawOverlay();
   }
 
@@ -292,7 +292,7 @@ export async function mount(root, { id, query }) {
       minimap.sources = [baseLayer.canvas, labelCanvas];
       minimap.update();
       painter.features = null;
-      if (painter.fillMode === "feature") await loadFeatures();
+      if (painter.fillMode !== "pseudo") await loadFeatures();
       renderer.invalidate();
       renderer.request(vp);
     } catch (e) { toast(`Base map ${name}: ${errorText(e)}`, "error"); }
@@ -390,7 +390,7 @@ export async function mount(root, { id, query }) {
   sizeInput.addEventListener("input", () => setSize(Number(sizeInput.value)));
   fillSelect.addEventListener("change", () => {
     painter.fillMode = /** @type {import('../annotate/tools.js').FillMode} */ (fillSelect.value);
-    if (painter.fillMode === "feature") loadFeatures();
+    if (painter.fillMode !== "pseudo") loadFeatures();
   });
   baseSelect.addEventListener("change", () => setBase(baseSelect.value));
   cbToggle.addEventListener("change", () => {
