@@ -40,21 +40,28 @@ def test_the_chosen_class_survives_a_reload(seeded: Seeded, browser: Any) -> Non
     ctx.close()
 
 
-COUNT_UNLABELLED = """() => { const a = window.__annotate; let n = 0, at = null;
-  for (let r = 0; r < 135; r++) for (let c = 0; c < 360; c++)
-    if (a.labelAt(r, c) === 255) { n++; if (!at && r > 40) at = [r, c]; }
-  return [n, at]; }"""
+COMMONEST = """(v) => { const a = window.__annotate; const n = new Map(); let at = null;
+  for (let r = 0; r < 135; r++) for (let c = 0; c < 360; c++) {
+    const k = a.labelAt(r, c); n.set(k, (n.get(k) || 0) + 1);
+    if (v !== null && k === v && !at && r > 40) at = [r, c];
+  }
+  if (v === null) v = [...n.entries()].filter(([k]) => k !== 255).sort((x, y) => y[1] - x[1])[0][0];
+  return [v, n.get(v) || 0, at]; }"""
 
 
-def test_fill_on_unlabelled_is_bounded_and_asks_before_a_big_change(
+def test_a_class_fill_is_bounded_by_features_and_asks_before_a_big_change(
     seeded: Seeded, browser: Any
 ) -> None:
     ctx = browser.new_context(viewport=VIEW)
     page = login(ctx, seeded.server, "ana")
     page.goto(f"{seeded.server.url}/#/scan/{seeded.scan['id']}")
     page.wait_for_function("window.__annotate !== undefined")
-    n0, at = page.evaluate(COUNT_UNLABELLED)
-    assert n0 > 20000 and at is not None  # an unbounded fill would take them all
+    v, _, _ = page.evaluate(COMMONEST, None)
+    v, n0, at = page.evaluate(COMMONEST, v)  # the commonest class: one region of the scan
+    assert n0 > 20000 and at is not None  # a fill by class alone could take them all
+    page.keyboard.press("1")
+    if page.get_attribute("[data-class][aria-checked=true]", "data-class") == str(v):
+        page.keyboard.press("2")
     page.keyboard.press("f")
     page.select_option("#fill-mode", "class")
     page.wait_for_timeout(500)  # the base map's pixels, which bound the fill
@@ -67,7 +74,7 @@ def test_fill_on_unlabelled_is_bounded_and_asks_before_a_big_change(
     page.on("dialog", dismiss)
     x, y = page.evaluate("([r, c]) => window.__annotate.toClient(r, c)", at)
     page.mouse.click(x, y)
-    n1, _ = page.evaluate(COUNT_UNLABELLED)
+    _, n1, _ = page.evaluate(COMMONEST, v)
     if asked:  # a big region: asked first, and refused here, so nothing changed
         assert "pixels" in asked[0] and n1 == n0
     else:  # the connected region of similar features only

@@ -28,7 +28,7 @@ def test_others_on_the_scan_show_before_a_conflict(seeded: Seeded, browser: Any)
     mine.wait_for_selector("#presence:not([hidden]) [data-user=bob]", timeout=10_000)
     assert "painting" not in mine.inner_text("#presence")
     theirs.keyboard.press("3")
-    stroke(theirs, 30, 100, 140)  # not saved: only the heartbeat tells
+    stroke(theirs, 80, 100, 140)  # not saved: only the heartbeat tells
     mine.wait_for_selector("#presence [data-user=bob].painting", timeout=10_000)
     assert "bob (painting)" in mine.inner_text("#presence")
     theirs.goto(f"{seeded.server.url}/#/projects")  # leaves the annotate view
