@@ -80,3 +80,26 @@ def test_a_class_fill_is_bounded_by_features_and_asks_before_a_big_change(
     else:  # the connected region of similar features only
         assert 0 < n0 - n1 <= 20000
     ctx.close()
+
+
+def test_classes_hide_one_by_one_and_the_pseudo_label_is_hatched(
+    seeded: Seeded, browser: Any
+) -> None:
+    ctx = browser.new_context(viewport=VIEW)
+    page = login(ctx, seeded.server, "ana")
+    page.goto(f"{seeded.server.url}/#/scan/{seeded.scan['id']}")
+    page.wait_for_function("window.__annotate !== undefined")
+    alpha = "([o, r, c]) => window.__annotate.overlayAlpha(o, r, c)"
+    r, c = 110, 200
+    k = page.evaluate("([r, c]) => window.__annotate.labelAt(r, c)", [r, c])
+    assert k != 255 and page.evaluate(alpha, ["labels", r, c]) > 0
+    page.click(f"[data-hide-class='{k}']")
+    assert page.get_attribute(f"[data-hide-class='{k}']", "aria-pressed") == "true"
+    assert page.evaluate(alpha, ["labels", r, c]) == 0  # hidden on the canvas, still in the mask
+    assert page.evaluate("([r, c]) => window.__annotate.labelAt(r, c)", [r, c]) == k
+    page.click(f"[data-hide-class='{k}']")
+    assert page.evaluate(alpha, ["labels", r, c]) > 0
+    # the pseudo-label (a Canopy block at rows 56–84, columns 96–134) is drawn in stripes
+    on, off = page.evaluate(alpha, ["pseudo", 64, 100]), page.evaluate(alpha, ["pseudo", 64, 102])
+    assert on > 0 and off == 0
+    ctx.close()

@@ -26,6 +26,7 @@ import { linkViewer } from "../annotate/link.js";
 import { scanInfo } from "../annotate/scaninfo.js";
 import { mountHistory } from "../annotate/history.js";
 import { startPresence } from "../annotate/presence.js";
+import { classVisibility, hatch } from "../annotate/classview.js";
 
 /** @typedef {"pseudo"|"mi"|"entropy"|"labels"|"error"|"diff"} OverlayId */
 /** @type {Array<{id: OverlayId, label: string, key: string, opacity: number, visible: boolean, live?: boolean}>} */
@@ -80,6 +81,8 @@ export async function mount(root, { id, query }) {
   });
   const classButtons = palette.map((c, k) => h("button", { class: "class", "data-class": c.id, style: `--c:${c.color}`,
     title: tip(c.name, k < 9 ? [String(k + 1)] : []), onclick: () => setClass(c.id) }, h("i", {}), k < 9 ? h("kbd", {}, String(k + 1)) : null, c.name));
+  const eyeButtons = palette.map((c) => h("button", { class: "eye", "data-hide-class": c.id, "aria-pressed": "false",
+    title: `Show / hide ${c.name} on the canvas`, "aria-label": `Hide ${c.name}`, onclick: () => toggleClass(c.id) }, "◉"));
   const undoBtn = h("button", { id: "undo", title: tip("Undo stroke", ["ctrl+z"]), onclick: () => undo() }, "↶");
   const redoBtn = h("button", { id: "redo", title: tip("Redo stroke", ["ctrl+shift+z", "ctrl+y"]), onclick: () => redo() }, "↷");
   const saveBtn = h("button", { id: "save", class: "primary", title: tip("Save a new version", ["ctrl+s"]), onclick: () => session.save() }, "Save");
@@ -119,7 +122,7 @@ export async function mount(root, { id, query }) {
       h("label", { class: "group" }, "Fill ", fillSelect),
       h("span", { class: "group" }, undoBtn, redoBtn, saveBtn, saveState),
       h("span", { class: "spacer" }), presence.el, viewer),
-    h("div", { class: "palette", role: "radiogroup", "aria-label": "Classes" }, ...classButtons),
+    h("div", { class: "palette", role: "radiogroup", "aria-label": "Classes" }, ...classButtons.flatMap((b, k) => [b, eyeButtons[k]])),
     h("div", { class: "workspace" }, stage,
       h("aside", { class: "side" },
         minimapCanvas, conflictPanel, draftPanel, reviewBox, guidelineBox, historyBox, scanInfo(scan),
@@ -137,7 +140,8 @@ export async function mount(root, { id, query }) {
   const labelCanvas = makeCanvas(W, H), pseudoCanvas = makeCanvas(W, H), miCanvas = makeCanvas(W, H);
   const entropyCanvas = makeCanvas(W, H), errorCanvas = makeCanvas(W, H), diffCanvas = makeCanvas(W, H);
   const errorIds = new Uint8Array(H * W);
-  const labelPalette = packPalette(classes);
+  const labelPalette = packPalette(classes);  // a hidden class is transparent in it (classview)
+  const shownClasses = classVisibility(labelPalette);
   /** @type {Record<OverlayId, HTMLCanvasElement>} */
   const overlayCanvas = { pseudo: pseudoCanvas, mi: miCanvas, entropy: entropyCanvas, labels: labelCanvas, error: errorCanvas, diff: diffCanvas };
   /** @type {Record<OverlayId, boolean>} */
@@ -169,6 +173,8 @@ export async function mount(root, { id, query }) {
     onMerged: (row) => {
       paintIds(labelCanvas, buffer.data, labelPalette);
       repaintError();
+      renderer.invalidate();
+      renderer.request(vp);
       scheduleMinimap();
       toast(`Saved as v${row.version}, merged with the work saved since`);
     },
@@ -200,7 +206,11 @@ export async function mount(root, { id, query }) {
   ]);
   if (bitmap) baseLayer.canvas = bitmap;
   paintIds(labelCanvas, buffer.data, labelPalette);
-  if (layers.pseudo) { paintIds(pseudoCanvas, layers.pseudo, labelPalette); available.pseudo = true; }
+  if (layers.pseudo) {  // hatched, so it never passes for the labels under it
+    paintIds(pseudoCanvas, layers.pseudo, shownClasses.full);
+    hatch(pseudoCanvas);
+    available.pseudo = true;
+  }
   if (layers.gt) { available.error = true; }
   repaintUncertainty();
   for (const o of OVERLAYS) applyOverlay(o.id, false);
@@ -262,6 +272,17 @@ export async function mount(root, { id, query }) {
     screen.dataset.tool = t;
     if (t === "fill" && painter.fillMode !== "pseudo") loadFeatures();  // both bound by features
     drawOverlay();
+  }
+
+  /** Show or hide one class on the label layer (painting it still works). @param {number} cid */
+  function toggleClass(cid) {
+    const shown = shownClasses.toggle(cid);
+    const eye = eyeButtons.find((b) => Number(b.dataset.hideClass) === cid);
+    if (eye) { eye.setAttribute("aria-pressed", String(!shown)); eye.textContent = shown ? "◉" : "○"; }
+    paintIds(labelCanvas, buffer.data, labelPalette);
+    renderer.invalidate();
+    renderer.request(vp);
+    scheduleMinimap();
   }
 
   /** @param {number} cid */
@@ -444,6 +465,9 @@ export async function mount(root, { id, query }) {
   // automation hook (browser tests, benchmarks): read the mask, find a pixel on screen
   /** @type {any} */ (window).__annotate = {
     labelAt: (/** @type {number} */ r, /** @type {number} */ c) => buffer.data[r * W + c],
+    /** alpha (0–255) of an overlay's own pixel: what the canvas draws there, before blending */
+    overlayAlpha: (/** @type {OverlayId} */ oid, /** @type {number} */ r, /** @type {number} */ c) =>
+      /** @type {CanvasRenderingContext2D} */ (overlayCanvas[oid].getContext("2d")).getImageData(c, r, 1, 1).data[3],
     toClient: (/** @type {number} */ r, /** @type {number} */ c) => {
       const b = screen.getBoundingClientRect(), period = W * vp.scale;
       let [x, y] = vp.toScreen(r + 0.5, c + 0.5);
