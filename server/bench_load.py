@@ -71,7 +71,9 @@ def _save_once(client: Any, log: ClientLog, rng: random.Random, scan_id: int) ->
             client.put,
             f"/api/v1/scans/{scan_id}/labels",
             files={"mask": ("mask.png", body, "image/png")},
-            data={"tool": "brush", "active_seconds": "1.5"},
+            # strict: the chain check compares each version with the mask sent (a merged save
+            # stores more than that; ``bench collab`` measures merging)
+            data={"tool": "brush", "active_seconds": "1.5", "merge": "false"},
             headers={"If-Match": got.headers["etag"]},
         )
         if put is None:
