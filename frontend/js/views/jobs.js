@@ -74,10 +74,20 @@ export async function mount(root, { id }) {
       } }, "Cancel");
     const tr = h("tr", { "data-job": j.id, "data-status": j.status },
       h("td", {}, String(j.id)), h("td", {}, j.type), h("td", {}, h("span", { class: `status ${j.status}` }, j.status)),
-      h("td", {}, progressBar(100 * j.progress, "progress")),
+      h("td", {}, progressBar(100 * j.progress, "progress"), eta(j)),
       h("td", { class: "message", title: j.error || "" }, j.error ? j.error.split("\n").slice(-1)[0] : j.message),
       h("td", { class: "small" }, when(j.created_at)), h("td", {}, cancel));
     return tr;
+  }
+
+  /** "~3 min left" for a running job from its pace so far (nothing before 2 % or a start). @param {api.Job} j */
+  function eta(j) {
+    if (j.status !== "running" || !j.started_at || j.progress < 0.02 || j.progress >= 1) return null;
+    const elapsed = (Date.now() - Date.parse(j.started_at)) / 1000;
+    const left = elapsed * (1 - j.progress) / j.progress;
+    if (!(left > 0) || !Number.isFinite(left)) return null;
+    const text = left < 90 ? `${Math.max(1, Math.round(left))} s` : left < 5400 ? `${Math.round(left / 60)} min` : `${(left / 3600).toFixed(1)} h`;
+    return h("span", { class: "eta muted small", title: "at the pace so far" }, `~${text} left`);
   }
 
   /** @param {api.Job} j */
@@ -148,11 +158,21 @@ export async function mount(root, { id }) {
     } catch (e) { toast(errorText(e), "error"); }
   }
 
-  /** Jobs not streamed (over the stream limit, or their stream dropped) are refreshed by polling. */
+  /**
+   * Jobs not streamed (over the stream limit, or their stream dropped) are refreshed by polling;
+   * while any job runs, the list is read again too, so the jobs it starts (ensemble members, the
+   * follow-up predict) appear without a reload.
+   */
   async function poll() {
     const waiting = [...rows.entries()].filter(([jid, tr]) => !FINISHED.has(tr.dataset.status || "") && !streaming.has(jid));
     for (const [jid] of waiting) {
       try { update(await api.json(`/jobs/${jid}`)); } catch { /* offline: next round */ }
+    }
+    if ([...rows.values()].some((tr) => !FINISHED.has(tr.dataset.status || ""))) {
+      try {
+        const list = await api.jobs({ project_id: /** @type {api.Project} */ (project).id, limit: 100 });
+        for (const j of list.slice().reverse()) if (!rows.has(j.id)) update(j);
+      } catch { /* offline: next round */ }
     }
     pollTimer = window.setTimeout(poll, 3000);
   }
