@@ -196,27 +196,74 @@ class Client:
         message: str = "",
         tool: str | None = None,
         active_seconds: float | None = None,
+        merge: bool = True,
     ) -> SavedLabels:
         """Save ``mask`` ((H, W) uint8, 255 = unlabelled) as a new version based on ``base`` (the
-        mask it was edited from, its version number or ETag). A save the server cannot place
-        raises VersionConflict (``current_version``); a merged save says ``merged``."""
-        tag = base.etag if isinstance(base, LabelMask) else str(base)
+        mask it was edited from, its version number or ETag). On a stale base the server merges
+        the pixels this mask changed onto the head (``merged``; GET the labels before building
+        on it); pixels changed differently on both sides, or any stale base with ``merge=False``,
+        raise VersionConflict (``current_version``)."""
         files: dict[str, tuple[str, bytes, str]] = {"mask": ("mask.png", png_bytes(mask),
                                                              "image/png")}  # fmt: skip
         if verified is not None:
             files["verified"] = ("verified.png", png_bytes(verified != 0), "image/png")
-        data: dict[str, str] = {"source": source, "message": message}
+        return self._save("PUT", scan_id, base, files, source, message, tool, active_seconds,
+                          merge, {})  # fmt: skip
+
+    def save_patch(
+        self,
+        scan_id: int,
+        patch: np.ndarray,
+        *,
+        row0: int,
+        col0: int,
+        base: LabelMask | int | str,
+        verified: np.ndarray | None = None,
+        source: str = "manual",
+        message: str = "",
+        tool: str | None = None,
+        active_seconds: float | None = None,
+        merge: bool = True,
+    ) -> SavedLabels:
+        """Save only a changed region: ``patch`` ((h, w) uint8 class ids) written at
+        (``row0``, ``col0``) over ``base`` (columns wrap around the azimuth); merged and
+        conflicting as ``save_labels``. A stroke uploads its box, not the whole mask."""
+        files: dict[str, tuple[str, bytes, str]] = {"patch": ("patch.png", png_bytes(patch),
+                                                              "image/png")}  # fmt: skip
+        if verified is not None:
+            files["verified"] = ("verified.png", png_bytes(verified != 0), "image/png")
+        where = {"row0": str(row0), "col0": str(col0)}
+        return self._save("PATCH", scan_id, base, files, source, message, tool, active_seconds,
+                          merge, where)  # fmt: skip
+
+    def _save(
+        self,
+        method: str,
+        scan_id: int,
+        base: LabelMask | int | str,
+        files: dict[str, tuple[str, bytes, str]],
+        source: str,
+        message: str,
+        tool: str | None,
+        active_seconds: float | None,
+        merge: bool,
+        extra: dict[str, str],
+    ) -> SavedLabels:
+        tag = base.etag if isinstance(base, LabelMask) else str(base)
+        data: dict[str, str] = {"source": source, "message": message, **extra}
         if tool is not None:
             data["tool"] = tool
         if active_seconds is not None:
             data["active_seconds"] = str(active_seconds)
-        reply = self.request("PUT", f"/scans/{scan_id}/labels", what=f"save labels ({scan_id})",
+        if not merge:
+            data["merge"] = "false"
+        reply = self.request(method, f"/scans/{scan_id}/labels", what=f"save labels ({scan_id})",
                              headers={"If-Match": tag}, files=files, data=data)  # fmt: skip
         body = reply.json()
         return SavedLabels(
             version=LabelVersionRead.model_validate(body),
             etag=reply.headers.get("etag", f'"{body["version"]}"'),
-            merged=bool(body.get("merged") or reply.headers.get("x-label-merged")),
+            merged=bool(body.get("merged")),
         )
 
     def label_versions(self, scan_id: int) -> list[LabelVersionRead]:

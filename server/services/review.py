@@ -18,6 +18,7 @@ from ..errors import Conflict, Forbidden, Invalid, NotFound
 from ..schemas.labels import AcceptRequest, Region
 from ..schemas.review import NewItem, ReviewItemRead, ReviewSort
 from ..storage import Storage
+from . import label_files
 from . import labels as labels_service
 from . import members as members_service
 from . import predictions as predictions_service
@@ -126,8 +127,9 @@ def list_items(
     sort: ReviewSort = "-score",
     limit: int = 50,
     offset: int = 0,
-) -> list[ReviewItem]:
-    """Items of the projects ``user`` is a member of; NotFound for a ``project_id`` they are not."""
+) -> tuple[list[ReviewItem], int]:
+    """One page of the items of the projects ``user`` is a member of, and how many match in all;
+    NotFound for a ``project_id`` they are not."""
     q = sa.select(ReviewItem)
     if project_id is not None:
         members_service.require(session, user=user, project_id=project_id)
@@ -146,8 +148,9 @@ def list_items(
         q = q.where(ReviewItem.score >= min_score)
     if class_id is not None:
         q = q.where(ReviewItem.majority_class == class_id)
+    total = session.scalar(sa.select(sa.func.count()).select_from(q.subquery())) or 0
     q = q.order_by(_ORDER[sort], ReviewItem.id).limit(limit).offset(offset)
-    return list(session.scalars(q))
+    return list(session.scalars(q)), int(total)
 
 
 def get_item(session: Session, *, item_id: int) -> ReviewItem:
@@ -241,7 +244,7 @@ def resolve(
     if accept_pseudo:
         scan = session.get(Scan, item.scan_id)
         assert scan is not None  # the item's foreign key cascades with the scan
-        base = labels_service.parse_if_match(None if base_version is None else str(base_version))
+        base = label_files.parse_if_match(None if base_version is None else str(base_version))
         region = Region(row0=item.row0, col0=item.col0, row1=item.row1, col1=item.col1)
         row = labels_service.accept_pseudo(
             session,

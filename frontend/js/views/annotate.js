@@ -24,6 +24,9 @@ import { attachCanvas } from "../annotate/canvas.js";
 import { mountGuideline } from "../annotate/guideline.js";
 import { linkViewer } from "../annotate/link.js";
 import { scanInfo } from "../annotate/scaninfo.js";
+import { mountHistory } from "../annotate/history.js";
+import { startPresence } from "../annotate/presence.js";
+import { classVisibility, hatch } from "../annotate/classview.js";
 
 /** @typedef {"pseudo"|"mi"|"entropy"|"labels"|"error"|"diff"} OverlayId */
 /** @type {Array<{id: OverlayId, label: string, key: string, opacity: number, visible: boolean, live?: boolean}>} */
@@ -54,7 +57,9 @@ export async function mount(root, { id, query }) {
   const history = new History();
   const effort = new Effort();
   const painter = new Painter(buffer, layers);
-  painter.classId = palette[0] ? palette[0].id : 0;
+  const classKey = `spherelabel.class.${project.id}`;  // the chosen class survives a reload
+  const kept = localStorage.getItem(classKey);
+  painter.classId = palette.find((c) => kept !== null && c.id === Number(kept))?.id ?? (palette[0] ? palette[0].id : 0);
   const vp = new Viewport(H, W);
 
   // -- DOM ----------------------------------------------------------------------------------
@@ -76,6 +81,8 @@ export async function mount(root, { id, query }) {
   });
   const classButtons = palette.map((c, k) => h("button", { class: "class", "data-class": c.id, style: `--c:${c.color}`,
     title: tip(c.name, k < 9 ? [String(k + 1)] : []), onclick: () => setClass(c.id) }, h("i", {}), k < 9 ? h("kbd", {}, String(k + 1)) : null, c.name));
+  const eyeButtons = palette.map((c) => h("button", { class: "eye", "data-hide-class": c.id, "aria-pressed": "false",
+    title: `Show / hide ${c.name} on the canvas`, "aria-label": `Hide ${c.name}`, onclick: () => toggleClass(c.id) }, "◉"));
   const undoBtn = h("button", { id: "undo", title: tip("Undo stroke", ["ctrl+z"]), onclick: () => undo() }, "↶");
   const redoBtn = h("button", { id: "redo", title: tip("Redo stroke", ["ctrl+shift+z", "ctrl+y"]), onclick: () => redo() }, "↷");
   const saveBtn = h("button", { id: "save", class: "primary", title: tip("Save a new version", ["ctrl+s"]), onclick: () => session.save() }, "Save");
@@ -100,6 +107,10 @@ export async function mount(root, { id, query }) {
   const reviewId = query.get("review");
   const reviewBox = h("section", { class: "panel-box", hidden: !reviewId });
   const guidelineBox = h("details", { class: "panel-box guideline" });
+  const historyBox = /** @type {HTMLDetailsElement} */ (h("details", { class: "panel-box" }));
+  // a heartbeat: who else has this scan open, and is painting (the session knows my last edit)
+  const presence = startPresence(id, () => session.lastEdit,
+    Number(query.get("presence") || localStorage.getItem("spherelabel.presenceMs") || 5000));
   mountGuideline(guidelineBox, project.id, { role: api.projectRole(user, members) || "" })  // the role in this project.catch((e) => toast(`Guideline: ${errorText(e)}`, "error"));
 
   root.append(h("div", { class: "annotate" },
@@ -110,11 +121,11 @@ export async function mount(root, { id, query }) {
       h("label", { class: "group" }, "Size ", sizeInput, sizeLabel),
       h("label", { class: "group" }, "Fill ", fillSelect),
       h("span", { class: "group" }, undoBtn, redoBtn, saveBtn, saveState),
-      h("span", { class: "spacer" }), viewer),
-    h("div", { class: "palette", role: "radiogroup", "aria-label": "Classes" }, ...classButtons),
+      h("span", { class: "spacer" }), presence.el, viewer),
+    h("div", { class: "palette", role: "radiogroup", "aria-label": "Classes" }, ...classButtons.flatMap((b, k) => [b, eyeButtons[k]])),
     h("div", { class: "workspace" }, stage,
       h("aside", { class: "side" },
-        minimapCanvas, conflictPanel, draftPanel, reviewBox, guidelineBox, scanInfo(scan),
+        minimapCanvas, conflictPanel, draftPanel, reviewBox, guidelineBox, historyBox, scanInfo(scan),
         h("section", { class: "panel-box" }, h("h3", {}, "Under the cursor"), readout),
         h("section", { class: "panel-box" }, h("h3", {}, "Layers"),
           h("label", {}, "Base ", baseSelect),
@@ -129,7 +140,8 @@ export async function mount(root, { id, query }) {
   const labelCanvas = makeCanvas(W, H), pseudoCanvas = makeCanvas(W, H), miCanvas = makeCanvas(W, H);
   const entropyCanvas = makeCanvas(W, H), errorCanvas = makeCanvas(W, H), diffCanvas = makeCanvas(W, H);
   const errorIds = new Uint8Array(H * W);
-  const labelPalette = packPalette(classes);
+  const labelPalette = packPalette(classes);  // a hidden class is transparent in it (classview)
+  const shownClasses = classVisibility(labelPalette);
   /** @type {Record<OverlayId, HTMLCanvasElement>} */
   const overlayCanvas = { pseudo: pseudoCanvas, mi: miCanvas, entropy: entropyCanvas, labels: labelCanvas, error: errorCanvas, diff: diffCanvas };
   /** @type {Record<OverlayId, boolean>} */
@@ -157,7 +169,34 @@ export async function mount(root, { id, query }) {
         toggleDiff: () => toggleOverlay("diff"),
       });
     },
-    onSaved: (row) => { if (reviewId) reviewBox.dataset.version = String(row.version); },
+    onSaved: (row) => { if (reviewId) reviewBox.dataset.version = String(row.version); historyPanel.refresh(); },
+    onMerged: (row) => {
+      paintIds(labelCanvas, buffer.data, labelPalette);
+      repaintError();
+      renderer.invalidate();
+      renderer.request(vp);
+      scheduleMinimap();
+      toast(`Saved as v${row.version}, merged with the work saved since`);
+    },
+  });
+
+  const historyPanel = mountHistory(historyBox, id, {
+    version: () => session.baseVersion,
+    dirty: () => session.dirty,
+    show: (mask) => {  // that version's classes where it differs from the canvas
+      const ids = new Uint8Array(mask.length).fill(UNLABELLED);
+      for (let i = 0; i < mask.length; i++) if (mask[i] !== buffer.data[i]) ids[i] = mask[i];
+      paintIds(diffCanvas, ids, labelPalette);
+      available.diff = true;
+      overlayControls.diff.input.checked = true;
+      applyOverlay("diff");
+    },
+    hide: () => {
+      available.diff = session.conflict !== null;
+      overlayControls.diff.input.checked = false;
+      applyOverlay("diff");
+    },
+    reverted: async () => { await session.load(); afterReplace(); },
   });
 
   const [bitmap, draft, problems] = await Promise.all([
@@ -167,7 +206,11 @@ export async function mount(root, { id, query }) {
   ]);
   if (bitmap) baseLayer.canvas = bitmap;
   paintIds(labelCanvas, buffer.data, labelPalette);
-  if (layers.pseudo) { paintIds(pseudoCanvas, layers.pseudo, labelPalette); available.pseudo = true; }
+  if (layers.pseudo) {  // hatched, so it never passes for the labels under it
+    paintIds(pseudoCanvas, layers.pseudo, shownClasses.full);
+    hatch(pseudoCanvas);
+    available.pseudo = true;
+  }
   if (layers.gt) { available.error = true; }
   repaintUncertainty();
   for (const o of OVERLAYS) applyOverlay(o.id, false);
@@ -227,13 +270,25 @@ export async function mount(root, { id, query }) {
     cancelShape();
     for (const b of toolButtons) b.setAttribute("aria-pressed", String(b.dataset.tool === t));
     screen.dataset.tool = t;
-    if (t === "fill" && painter.fillMode === "feature") loadFeatures();
+    if (t === "fill" && painter.fillMode !== "pseudo") loadFeatures();  // both bound by features
     drawOverlay();
+  }
+
+  /** Show or hide one class on the label layer (painting it still works). @param {number} cid */
+  function toggleClass(cid) {
+    const shown = shownClasses.toggle(cid);
+    const eye = eyeButtons.find((b) => Number(b.dataset.hideClass) === cid);
+    if (eye) { eye.setAttribute("aria-pressed", String(!shown)); eye.textContent = shown ? "◉" : "○"; }
+    paintIds(labelCanvas, buffer.data, labelPalette);
+    renderer.invalidate();
+    renderer.request(vp);
+    scheduleMinimap();
   }
 
   /** @param {number} cid */
   function setClass(cid) {
     painter.classId = cid;
+    try { localStorage.setItem(classKey, String(cid)); } catch { /* private mode: not kept */ }
     for (const b of classButtons) b.setAttribute("aria-checked", String(Number(b.dataset.class) === cid));
     if (painter.tool === "eraser" || painter.tool === "picker") setTool("brush");
   }
@@ -258,7 +313,7 @@ export async function mount(root, { id, query }) {
       minimap.sources = [baseLayer.canvas, labelCanvas];
       minimap.update();
       painter.features = null;
-      if (painter.fillMode === "feature") await loadFeatures();
+      if (painter.fillMode !== "pseudo") await loadFeatures();
       renderer.invalidate();
       renderer.request(vp);
     } catch (e) { toast(`Base map ${name}: ${errorText(e)}`, "error"); }
@@ -356,7 +411,7 @@ export async function mount(root, { id, query }) {
   sizeInput.addEventListener("input", () => setSize(Number(sizeInput.value)));
   fillSelect.addEventListener("change", () => {
     painter.fillMode = /** @type {import('../annotate/tools.js').FillMode} */ (fillSelect.value);
-    if (painter.fillMode === "feature") loadFeatures();
+    if (painter.fillMode !== "pseudo") loadFeatures();
   });
   baseSelect.addEventListener("change", () => setBase(baseSelect.value));
   cbToggle.addEventListener("change", () => {
@@ -410,6 +465,9 @@ export async function mount(root, { id, query }) {
   // automation hook (browser tests, benchmarks): read the mask, find a pixel on screen
   /** @type {any} */ (window).__annotate = {
     labelAt: (/** @type {number} */ r, /** @type {number} */ c) => buffer.data[r * W + c],
+    /** alpha (0–255) of an overlay's own pixel: what the canvas draws there, before blending */
+    overlayAlpha: (/** @type {OverlayId} */ oid, /** @type {number} */ r, /** @type {number} */ c) =>
+      /** @type {CanvasRenderingContext2D} */ (overlayCanvas[oid].getContext("2d")).getImageData(c, r, 1, 1).data[3],
     toClient: (/** @type {number} */ r, /** @type {number} */ c) => {
       const b = screen.getBoundingClientRect(), period = W * vp.scale;
       let [x, y] = vp.toScreen(r + 0.5, c + 0.5);
@@ -457,6 +515,7 @@ export async function mount(root, { id, query }) {
       link.stop();
       canvasCtl.detach();
       session.close();
+      presence.stop();
       clearTimeout(minimapTimer);
     },
   };
