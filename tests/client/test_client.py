@@ -163,6 +163,25 @@ def test_labels_round_trip_and_a_stale_save_is_a_version_conflict(
         assert [v.version for v in api.label_versions(ready.id)][0] == saved.version.version
 
 
+def test_disjoint_patches_on_a_stale_base_merge_and_strict_saves_refuse(
+    server: Live, ready: ScanRead
+) -> None:
+    with server.client() as api:
+        start = api.labels(ready.id)
+        a = api.save_patch(ready.id, np.full((5, 8), 3, np.uint8), row0=30, col0=50, base=start)
+        assert not a.merged
+        # another stroke elsewhere, still on the old base: merged onto the head
+        b = api.save_patch(ready.id, np.full((4, 6), 4, np.uint8), row0=60, col0=100, base=start)
+        assert b.merged and b.version.version == a.version.version + 1
+        head = api.labels(ready.id).mask
+        assert np.all(head[30:35, 50:58] == 3) and np.all(head[60:64, 100:106] == 4)
+        theirs = start.mask.copy()
+        theirs[0:2, 0:2] = 5  # touches nothing the others changed, but asks for no merge
+        with pytest.raises(VersionConflict) as err:
+            api.save_labels(ready.id, theirs, base=start, merge=False)
+        assert err.value.current_version == b.version.version
+
+
 def test_follow_reports_progress_from_server_sent_events(
     server: Live, scan_files: list[Path]
 ) -> None:
