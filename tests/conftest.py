@@ -1,5 +1,5 @@
 """Shared fixtures: the real data folder, service availability (PostgreSQL, Redis), scratch
-databases on either backend."""
+databases on either backend, a queued job run as a worker runs it."""
 
 from __future__ import annotations
 
@@ -9,8 +9,12 @@ import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
+
+if TYPE_CHECKING:
+    from server.settings import Settings
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -69,3 +73,17 @@ def fresh_database(kind: str, folder: Path, *, prefix: str = "sl_test") -> Itera
 @pytest.fixture(scope="session")
 def riegl_laz() -> Path:
     return shared_file("tls/rtls_riegl_vz400i_single_scan.laz")
+
+
+def run_as_worker(settings: Settings, job_id: int) -> None:
+    """Run queued job ``job_id`` as a worker does (its own database connections and queue handle,
+    the job runtime of ``workers.jobrun``), in this process; a job not queued is left alone."""
+    from workers.config import WorkerConfig
+    from workers.context import WorkerContext
+    from workers.dispatch import run_job
+
+    ctx = WorkerContext(settings, WorkerConfig(_env_file=None, device="cpu", threads=1))
+    try:
+        run_job(ctx, job_id)
+    finally:
+        ctx.close()

@@ -2,11 +2,12 @@
 
 ``run_job`` reads the row; a row that is gone (its scan or project was deleted, which cascades)
 or not queued (taken by another worker, cancelled, finished: a duplicate delivery) is left alone.
-Each task claims the row itself, so exactly one worker runs it.
+Each task claims the row and runs the job type's body in the common runtime (``jobrun``), so
+exactly one worker runs it.
 
 =========  =======================================================================
-ingest     ``workers.ingest.run_ingest`` (pose, projection, features, cube, previews; then a
-           predict job when the project has an active model)
+ingest     pose, projection, features, cube, previews; then a predict job when the project
+           has an active model (``ingest``)
 features   the same with the job's FeatureParams overrides
 train      plan + one child job per member (``workers.training``), then the join
 predict    predictions, pseudo-labels, uncertainty, review items (``predicting``)
@@ -24,7 +25,6 @@ from collections.abc import Callable
 from server.db import Job, JobStatus, JobType
 
 from .context import WorkerContext
-from .jobrun import JobRun
 
 log = logging.getLogger("spherelabel.worker")
 
@@ -34,22 +34,7 @@ Task = Callable[[WorkerContext, Job], None]
 def _ingest(ctx: WorkerContext, job: Job) -> None:
     from .ingest import run_ingest
 
-    # run_ingest claims the row and reports progress itself; the run adds the heartbeat (long
-    # feature computations report rarely) and the re-queue on a worker shutdown
-    run = JobRun(ctx, job.id)
-    with run:
-        try:
-            run_ingest(
-                session_factory=ctx.db.session_factory,
-                storage=ctx.storage,
-                job_id=job.id,
-                enqueue=ctx.enqueue,
-            )
-        except KeyboardInterrupt:
-            run.requeue("interrupted by a worker shutdown; queued again")
-            raise
-        except Exception:  # run_ingest stored the traceback in the row and re-raised
-            log.exception("ingest job %s failed", job.id)
+    run_ingest(ctx, job)
 
 
 def _train(ctx: WorkerContext, job: Job) -> None:

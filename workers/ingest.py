@@ -1,10 +1,10 @@
 """The ingest task: uploaded file -> full read -> scanner pose -> projection -> features -> feature
 cube -> stored artefacts (-> a predict job when the project has an active model).
 
-``run_ingest`` is the pure processing function of an ``ingest`` (or ``features``) job row; the queue
-wiring calls it with the worker's session factory and storage. It moves the job queued -> running
--> succeeded | failed | cancelled, reports progress (which is also the heartbeat) and leaves the
-scan ``ready`` with its artefacts, or ``failed`` with the reason. Ground-truth labels that came
+``ingest_body`` is the body of an ``ingest`` (or ``features``) job, run by the common job runtime
+(``workers.jobrun``: claim, heartbeat, progress, cancel, final status). It leaves the scan
+``ready`` with its artefacts, or ``failed`` with the reason (bad input, a cancel, a crash); a
+cancel stops it at the next progress report until it starts saving. Ground-truth labels that came
 with the file become label version 1 (source ``import``) of a scan that has no labels yet, unless
 the upload said ``import_labels=false`` (they then stay the ground-truth layer only).
 Idempotent: running it again replaces the scan's artefact rows (blobs are content-addressed).
@@ -14,27 +14,24 @@ The scanner pose comes from the file, from the position a user gave (``Scan.stat
 not a single-position scan fails with the hint to give the position (PATCH scanner_position), as
 does a projection whose points pile up on a handful of pixels: never a one-pixel ``ready``. A
 scan that becomes ready in a project with an active model gets a predict job (pseudo-labels,
-uncertainty, review items) in the same transaction, so new scans arrive pre-labelled. Error
-messages name the file as uploaded, never a server path.
+uncertainty, review items) in the same transaction, queued once the ingest has succeeded, so new
+scans arrive pre-labelled. Error messages name the file as uploaded, never a server path.
 """
 
 from __future__ import annotations
 
-import time
 import traceback
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import sqlalchemy as sa
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session
 
 from server.db import (
     Artefact,
     Job,
-    JobStatus,
     JobType,
     LabelSource,
     ModelStatus,
@@ -54,39 +51,14 @@ from spherelabel.errors import LabelError, ScanReadError, SphereLabelError
 from spherelabel.progress import ProgressFn, scaled
 from spherelabel.schemas import ClassSchema
 
-from . import job_rows
+from .context import WorkerContext
+from .jobrun import JobCancelled, JobFailed, JobLost, JobRun, Outcome, execute
 
-_REPORT_EVERY_S = 0.5
 MIN_VALID_PIXELS = 16
 """Fewer pixels with a point (of a scan with more points) is no scan seen from its pose."""
 MAX_POINTS_PER_PIXEL = 10_000
 """More points per valid pixel than this: they pile up, the pose is wrong (a dense 0.25° scan
 holds a few per pixel; 10,000 leaves room for huge scans on coarse grids)."""
-
-
-class _Cancelled(Exception):
-    pass
-
-
-@dataclass
-class _Reporter:
-    """A ProgressFn writing throttled progress to the job row; raises _Cancelled on request."""
-
-    session_factory: sessionmaker[Session]
-    job_id: int
-    last: float = field(default=0.0)
-
-    def __call__(self, fraction: float, message: str) -> None:
-        now = time.monotonic()
-        if now - self.last < _REPORT_EVERY_S and fraction < 1.0:
-            return
-        self.last = now
-        with self.session_factory() as session:
-            cancel = job_rows.report_progress(
-                session, job_id=self.job_id, fraction=fraction, message=message
-            )
-        if cancel:
-            raise _Cancelled
 
 
 @dataclass
@@ -114,60 +86,47 @@ class _Outputs:
     source: dict[str, Any]  # what the full read found (the upload's check saw headers only)
 
 
-def run_ingest(
-    *,
-    session_factory: sessionmaker[Session],
-    storage: Storage,
-    job_id: int,
-    enqueue: Callable[[int], None] | None = None,
-) -> bool:
-    """Process ingest/features job ``job_id``; False if it was not queued (taken, cancelled, done).
+def run_ingest(ctx: WorkerContext, job: Job) -> None:
+    """The task of ingest and features jobs: claim the row, run ``ingest_body``."""
+    run = JobRun(ctx, job.id)
+    if run.claim():
+        execute(run, ingest_body)
 
-    Bad input (a file that does not read, labels that do not fit, no single-position scan) fails
-    the job with its message; any other exception fails it with the traceback and is re-raised.
-    ``enqueue`` puts the chained predict job on the queue (without it the row waits for a sweep).
-    """
-    with session_factory() as session:
-        if not job_rows.start_job(session, job_id=job_id):
-            return False
-        job = jobs_service.get_job(session, job_id=job_id)
+
+def ingest_body(run: JobRun, job: Job) -> Outcome:
+    """Ingest the job's scan (module docstring); the scan is marked failed, with the reason, when
+    the job fails or is cancelled (the runtime records the job's end)."""
+    with run.ctx.db.session_factory() as session:
         inputs = _claim_scan(session, job)
     if inputs is None:
-        with session_factory() as session:
-            job_rows.finish_job(
-                session, job_id=job_id, status=JobStatus.failed, error="the scan was deleted"
-            )
-        return True
-    report = _Reporter(session_factory, job_id)
+        raise JobFailed(jobs_service.SCAN_DELETED)
     try:
-        out = _process(storage, inputs, report)
-        report(0.97, "saving")
-        version, predict_id = _commit(session_factory, storage, inputs, out)
-    except _Cancelled:
-        _finish(session_factory, job_id, inputs.scan_id, JobStatus.cancelled, "ingest cancelled")
-    except SphereLabelError as exc:
-        _finish(session_factory, job_id, inputs.scan_id, JobStatus.failed, str(exc))
-    except Exception:
-        _finish(session_factory, job_id, inputs.scan_id, JobStatus.failed, traceback.format_exc())
+        out = _process(run.ctx.storage, inputs, run.progress)
+        run.progress(0.97, "saving")
+        run.storing()
+        version, predict_id = _commit(run.ctx, inputs, out)
+    except JobLost:  # another worker runs it now: the scan is its business
         raise
-    else:
-        with session_factory() as session:
-            job_rows.finish_job(
-                session,
-                job_id=job_id,
-                status=JobStatus.succeeded,
-                message="ready",
-                result={
-                    "artefacts": len(out.artefacts),
-                    "shape": list(out.shape),
-                    "label_version": version,
-                    "valid_pixels": out.stats["valid_pixels"],
-                    "predict_job_id": predict_id,
-                },
-            )
-        if predict_id is not None and enqueue is not None:
-            enqueue(predict_id)
-    return True
+    except JobCancelled:
+        _fail_scan(run.ctx, inputs.scan_id, "ingest cancelled")
+        raise
+    except SphereLabelError as exc:
+        _fail_scan(run.ctx, inputs.scan_id, str(exc))
+        raise
+    except Exception:
+        _fail_scan(run.ctx, inputs.scan_id, traceback.format_exc())
+        raise
+    return Outcome(
+        message="ready",
+        result={
+            "artefacts": len(out.artefacts),
+            "shape": list(out.shape),
+            "label_version": version,
+            "valid_pixels": out.stats["valid_pixels"],
+            "predict_job_id": predict_id,
+        },
+        follow_up=() if predict_id is None else (predict_id,),
+    )
 
 
 def _claim_scan(session: Session, job: Job) -> _Inputs | None:
@@ -338,12 +297,10 @@ def _process_in(work: Path, storage: Storage, inputs: _Inputs, progress: Progres
     )
 
 
-def _commit(
-    session_factory: sessionmaker[Session], storage: Storage, inputs: _Inputs, out: _Outputs
-) -> tuple[int | None, int | None]:
+def _commit(ctx: WorkerContext, inputs: _Inputs, out: _Outputs) -> tuple[int | None, int | None]:
     """Swap the scan's artefact rows, mark it ready (with a predict job when the project has an
     active model), import the ground truth as version 1; (label version, predict job id)."""
-    with session_factory() as session:
+    with ctx.db.session_factory() as session:
         begin_write(session)
         scan = session.get(Scan, inputs.scan_id)
         if scan is None:
@@ -362,7 +319,7 @@ def _commit(
             return None, predict_id
         row = labels_service.save_version(
             session,
-            storage,
+            ctx.storage,
             scan=scan,
             base_version=0,
             mask=out.ground_truth,
@@ -397,13 +354,8 @@ def _predict_job(session: Session, scan: Scan) -> Job | None:
     return job
 
 
-def _finish(
-    session_factory: sessionmaker[Session], job_id: int, scan_id: int, status: JobStatus, why: str
-) -> None:
-    with session_factory() as session:
-        job_rows.finish_job(
-            session, job_id=job_id, status=status, message=why.splitlines()[-1][:500], error=why
-        )
+def _fail_scan(ctx: WorkerContext, scan_id: int, why: str) -> None:
+    with ctx.db.session_factory() as session:
         begin_write(session)
         session.execute(
             sa.update(Scan)

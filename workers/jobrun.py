@@ -6,12 +6,15 @@ flag (the job's own, and its parent's for an ensemble member); if no row matches
 has taken the job over (the reaper re-queued it) or it was deleted, and this run stops without
 writing anything more. Cancelling is cooperative: ``progress`` and ``check`` raise
 ``JobCancelled``; training reports progress after every batch and inference after every member
-of every scan, so a cancel takes effect within one training step or one forward pass.
+of every scan, so a cancel takes effect within one training step or one forward pass. A body
+that is about to store its results calls ``storing``: a cancel requested after that is too late
+(the job succeeds with what it stored), losing the row still stops it.
 
 Outcomes: the body returns a result (succeeded); raises ``JobFailed`` or a ``SphereLabelError``
 (failed with that message); ``JobCancelled`` (cancelled); another exception (failed with the
 traceback); a ``KeyboardInterrupt`` — Huey's SIGTERM in a process worker — puts the row back to
-queued and on the queue for another worker.
+queued and on the queue for another worker. A body that must undo or mark something of its own
+when it does not succeed (ingest marks its scan failed) catches, does so and re-raises.
 """
 
 from __future__ import annotations
@@ -52,11 +55,16 @@ class JobFailed(Exception):
 
 @dataclass
 class Outcome:
-    """How a job body ended: its result, or ``detached`` when children carry it on."""
+    """How a job body ended: its result, or ``detached`` when children carry it on.
+
+    ``follow_up``: ids of queued jobs the body added (committed), put on the queue once this job
+    is recorded succeeded (ingest's predict job).
+    """
 
     result: dict[str, Any]
     message: str = "done"
     detached: bool = False
+    follow_up: Sequence[int] = ()
 
 
 Body = Callable[["JobRun", Job], Outcome]
@@ -83,6 +91,7 @@ class JobRun:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_report = 0.0
+        self._storing = False
 
     # -- ownership ----------------------------------------------------------------------------
     def claim(self) -> bool:
@@ -157,8 +166,13 @@ class JobRun:
         """Raise JobLost / JobCancelled if the run must stop."""
         if self.lost.is_set():
             raise JobLost(f"job {self.job_id} is no longer run by {self.worker}")
-        if self.cancelled.is_set():
+        if self.cancelled.is_set() and not self._storing:
             raise JobCancelled(f"job {self.job_id} was cancelled")
+
+    def storing(self) -> None:
+        """The body stores its results now: a last check, then cancel requests are too late."""
+        self.check()
+        self._storing = True
 
     # -- reporting ----------------------------------------------------------------------------
     def progress(self, fraction: float, message: str) -> None:
@@ -260,3 +274,5 @@ def execute(run: JobRun, body: Body) -> None:
     else:
         if not outcome.detached:
             run.finish(JobStatus.succeeded, message=outcome.message, result=outcome.result)
+            for job_id in outcome.follow_up:
+                run.ctx.enqueue(job_id)

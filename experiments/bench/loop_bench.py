@@ -68,7 +68,7 @@ def _setup(ctx: Any, root: Path, args: argparse.Namespace, names: list[str]) -> 
     from spherelabel.io import write_scan
     from spherelabel.scan import UNLABELLED
     from spherelabel.synthetic import SynthParams, generate_scan
-    from workers.ingest import run_ingest
+    from workers.dispatch import run_job
 
     t0 = time.perf_counter()
     params = SynthParams(step_v_deg=args.step, step_h_deg=args.step)
@@ -107,7 +107,7 @@ def _setup(ctx: Any, root: Path, args: argparse.Namespace, names: list[str]) -> 
         project_id, user_id = project.id, user.id
     t1 = time.perf_counter()
     for job_id in jobs:
-        run_ingest(session_factory=ctx.db.session_factory, storage=ctx.storage, job_id=job_id)
+        run_job(ctx, job_id)
     t_ingest = time.perf_counter() - t1
     t2 = time.perf_counter()
     _first_version(ctx, project_id, names, args)

@@ -22,7 +22,7 @@ from server.app import create_app
 from server.db import Role
 from server.services import users as users_service
 from server.settings import Settings
-from tests.conftest import fresh_database
+from tests.conftest import fresh_database, run_as_worker
 from tests.server.conftest import (
     BACKENDS,
     TEST_FEATURES,
@@ -79,15 +79,7 @@ class Live:
 
     def run_job(self, job_id: int) -> None:
         """Run a queued job as a worker would (in this process)."""
-        from workers.config import WorkerConfig
-        from workers.context import WorkerContext
-        from workers.dispatch import run_job
-
-        ctx = WorkerContext(self.settings, WorkerConfig(device="cpu", threads=1))
-        try:
-            run_job(ctx, job_id)
-        finally:
-            ctx.close()
+        run_as_worker(self.settings, job_id)
 
 
 @pytest.fixture(scope="session", params=BACKENDS)

@@ -1,5 +1,5 @@
 """Browser tests against the real server: uvicorn in a subprocess on loopback with its own data
-dir and SQLite database, a scan ingested in-process (workers.ingest.run_ingest), a prediction and
+dir and SQLite database, a scan ingested in-process (as a worker runs its job), a prediction and
 review items recorded through the server's services, and headless Debian Chromium via Playwright.
 """
 
@@ -219,8 +219,8 @@ def _seed(server: LiveServer, tokens: dict[str, str], tmp: Path) -> Seeded:
     from server.services import predictions as predictions_service
     from server.storage import Storage
     from spherelabel.io import write_scan
+    from tests.conftest import run_as_worker
     from tests.server.conftest import toy_scan
-    from workers.ingest import run_ingest
 
     seeded = Seeded(server, {}, {}, tokens, [])
     body = json.dumps(
@@ -257,11 +257,9 @@ def _seed(server: LiveServer, tokens: dict[str, str], tmp: Path) -> Seeded:
     )
     assert status == 201, data
     (scan,) = json.loads(data)
+    run_as_worker(server.settings(), int(scan["ingest_job_id"]))
     db = Database.from_settings(server.settings())
     storage = Storage(server.data_dir)
-    run_ingest(
-        session_factory=db.session_factory, storage=storage, job_id=int(scan["ingest_job_id"])
-    )
     status, _, data = seeded.api("ana", "GET", f"/scans/{scan['id']}")
     seeded.scan = json.loads(data)
     assert seeded.scan["status"] == "ready", seeded.scan["error"]

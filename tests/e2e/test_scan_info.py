@@ -46,17 +46,9 @@ def test_a_failed_scan_shows_its_reason_in_the_list(seeded: Seeded, browser: Any
     )
     assert status == 201, data  # the door reads the first rows only; the ingest finds the rest
     (scan,) = json.loads(data)
-    from server.db.session import Database
-    from server.storage import Storage
-    from workers.ingest import run_ingest
+    from tests.conftest import run_as_worker
 
-    db = Database.from_settings(seeded.server.settings())
-    run_ingest(
-        session_factory=db.session_factory,
-        storage=Storage(seeded.server.data_dir),
-        job_id=int(scan["ingest_job_id"]),
-    )
-    db.dispose()
+    run_as_worker(seeded.server.settings(), int(scan["ingest_job_id"]))
     ctx = browser.new_context(viewport=VIEW)
     page = login(ctx, seeded.server, "cora")
     page.goto(f"{seeded.server.url}/#/projects/{project['id']}")

@@ -23,7 +23,7 @@ from server.db.session import Database
 from server.services import users as users_service
 from server.settings import Settings
 from spherelabel.scan import Scan
-from tests.conftest import fresh_database
+from tests.conftest import fresh_database, run_as_worker
 
 TEST_GRID = {"step_v_deg": 1.0, "step_h_deg": 1.0}  # 135 x 360: fast ingest
 TEST_FEATURES = {"radius": 0.5, "max_neighbors": 20}
@@ -222,14 +222,7 @@ def ingested(client: TestClient, curator: Account, path: Path) -> dict[str, obje
     """A new project with one scan, ingested in-process; the scan's detail."""
     project = new_project(client, curator)
     (scan,) = upload(client, curator, int(project["id"]), path)  # type: ignore[arg-type]
-    state = client.app.state  # type: ignore[attr-defined]
-    from workers.ingest import run_ingest
-
-    run_ingest(
-        session_factory=state.db.session_factory,
-        storage=state.storage,
-        job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
-    )
+    run_as_worker(client.app.state.settings, int(scan["ingest_job_id"]))  # type: ignore[attr-defined,arg-type]
     detail = client.get(f"/api/v1/scans/{scan['id']}", headers=curator.headers).json()
     assert detail["status"] == "ready", detail["error"]
     return dict(detail)

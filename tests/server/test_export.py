@@ -124,7 +124,7 @@ def test_thumbnail_and_annotation_events(
 def test_scan_names_that_sanitise_alike_keep_apart_in_the_archive(
     client: TestClient, curator: Account, synthetic_ply: Path, tmp_path: Path
 ) -> None:
-    from workers.ingest import run_ingest
+    from tests.conftest import run_as_worker
 
     from .conftest import upload
 
@@ -133,11 +133,7 @@ def test_scan_names_that_sanitise_alike_keep_apart_in_the_archive(
     ids = {}
     for name in ("s 1", "s_1", "s(1)", "s_1-7"):
         (scan,) = upload(client, curator, int(project["id"]), synthetic_ply, name=name)  # type: ignore[arg-type]
-        run_ingest(
-            session_factory=state.db.session_factory,
-            storage=state.storage,
-            job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
-        )
+        run_as_worker(state.settings, int(scan["ingest_job_id"]))  # type: ignore[arg-type]
         ids[name] = scan["id"]
     url = f"/api/v1/projects/{project['id']}/export/dataset.zip"
     archives = [client.get(url, headers=curator.headers) for _ in range(2)]

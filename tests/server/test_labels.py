@@ -14,7 +14,7 @@ from PIL import Image
 
 from server.services import models as models_service
 from server.services import predictions as predictions_service
-from workers.ingest import run_ingest
+from tests.conftest import run_as_worker
 
 from .conftest import Account, new_project, upload
 
@@ -34,12 +34,7 @@ def ready_scan(client: TestClient, curator: Account, synthetic_ply: Path) -> dic
     """An ingested scan (its project has a 135 x 360 grid)."""
     project = new_project(client, curator)
     (scan,) = upload(client, curator, int(project["id"]), synthetic_ply)
-    state = client.app.state  # type: ignore[attr-defined]
-    run_ingest(
-        session_factory=state.db.session_factory,
-        storage=state.storage,
-        job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
-    )
+    run_as_worker(client.app.state.settings, int(scan["ingest_job_id"]))  # type: ignore[attr-defined,arg-type]
     detail = client.get(f"/api/v1/scans/{scan['id']}", headers=curator.headers).json()
     assert detail["status"] == "ready", detail["error"]
     return dict(detail)

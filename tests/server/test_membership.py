@@ -24,7 +24,7 @@ from server.db import Role
 from server.services import models as models_service
 from server.services import predictions as predictions_service
 from server.settings import Settings
-from workers.ingest import run_ingest
+from tests.conftest import run_as_worker
 
 from .conftest import Account, add_member, make_account, new_project, upload
 from .test_route_walk import PUBLIC, operations
@@ -95,11 +95,7 @@ def world(client: TestClient, settings: Settings, synthetic_ply: Path) -> World:
     for spare in spares:
         add_member(client, boss, pid, spare)
     (scan,) = upload(client, boss, pid, synthetic_ply)
-    run_ingest(
-        session_factory=db.session_factory,
-        storage=state.storage,
-        job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
-    )
+    run_as_worker(state.settings, int(scan["ingest_job_id"]))  # type: ignore[arg-type]
     sid = int(scan["id"])  # type: ignore[arg-type]
     spare_scans = [
         int(upload(client, boss, pid, synthetic_ply, name=f"spare{i}")[0]["id"])  # type: ignore[arg-type]
@@ -245,11 +241,7 @@ def _project_with_scan(
     add_member(client, curator, pid, people["boss"], "curator")
     add_member(client, curator, pid, people["ann"], "annotator")
     (scan,) = upload(client, curator, pid, path)
-    run_ingest(
-        session_factory=state.db.session_factory,
-        storage=state.storage,
-        job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
-    )
+    run_as_worker(state.settings, int(scan["ingest_job_id"]))  # type: ignore[arg-type]
     return pid, int(scan["id"]), people  # type: ignore[arg-type]
 
 

@@ -27,7 +27,7 @@ from server.services import scans as scans_service
 from server.services import users as users_service
 from server.settings import Settings
 from server.storage import Storage
-from workers.ingest import run_ingest
+from tests.conftest import run_as_worker
 
 from .conftest import TEST_FEATURES, TEST_GRID, TEST_STACKS, toy_scan
 
@@ -82,7 +82,7 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
         )
         job_id = session.scalar(sa.select(Job.id).where(Job.type == JobType.ingest))
     assert job_id is not None
-    run_ingest(session_factory=db.session_factory, storage=storage, job_id=job_id)
+    run_as_worker(settings, job_id)
     with db.session_factory() as session:
         ready = session.get(Scan, scan.id)
         assert ready is not None and ready.status == "ready", ready and ready.error
@@ -234,7 +234,7 @@ def test_a_project_without_model_or_events_says_what_is_missing(
         )
         job_id = session.scalar(sa.select(Job.id).where(Job.type == JobType.ingest))
     assert job_id is not None
-    run_ingest(session_factory=db.session_factory, storage=storage, job_id=job_id)
+    run_as_worker(settings, job_id)
     db.dispose()
     out = tmp_path / "out"
     args = ["report", "--project", "bare", "--data-dir", str(settings.data_dir), "--out", str(out)]

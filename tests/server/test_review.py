@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from server.db import Role
 from server.services import models as models_service
 from server.services import predictions as predictions_service
-from workers.ingest import run_ingest
+from tests.conftest import run_as_worker
 
 from .conftest import Account, add_member, make_account, new_project, upload
 
@@ -19,12 +19,7 @@ from .conftest import Account, add_member, make_account, new_project, upload
 def ready_scan(client: TestClient, curator: Account, path: Path) -> dict[str, object]:
     project = new_project(client, curator)
     (scan,) = upload(client, curator, int(project["id"]), path)
-    state = client.app.state  # type: ignore[attr-defined]
-    run_ingest(
-        session_factory=state.db.session_factory,
-        storage=state.storage,
-        job_id=int(scan["ingest_job_id"]),  # type: ignore[arg-type]
-    )
+    run_as_worker(client.app.state.settings, int(scan["ingest_job_id"]))  # type: ignore[attr-defined,arg-type]
     return dict(client.get(f"/api/v1/scans/{scan['id']}", headers=curator.headers).json())
 
 

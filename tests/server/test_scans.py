@@ -11,16 +11,13 @@ from fastapi.testclient import TestClient
 from server.db.session import Database
 from server.settings import Settings
 from server.storage import Storage
-from workers.ingest import run_ingest
+from tests.conftest import run_as_worker
 
 from .conftest import Account, new_project, unique, upload
 
 
 def ingest(client: TestClient, job_id: int) -> None:
-    state = client.app.state  # type: ignore[attr-defined]
-    assert run_ingest(
-        session_factory=state.db.session_factory, storage=state.storage, job_id=job_id
-    )
+    run_as_worker(client.app.state.settings, job_id)  # type: ignore[attr-defined]
 
 
 def test_upload_stores_the_file_byte_identical_and_queues_an_ingest_job(
@@ -87,13 +84,12 @@ def test_a_second_run_of_the_same_job_does_nothing(
     project = new_project(client, curator)
     (scan,) = upload(client, curator, int(project["id"]), synthetic_ply)
     ingest(client, int(scan["ingest_job_id"]))  # type: ignore[arg-type]
-    state = client.app.state  # type: ignore[attr-defined]
-    again = run_ingest(
-        session_factory=state.db.session_factory,
-        storage=state.storage,
-        job_id=scan["ingest_job_id"],
-    )
-    assert again is False
+    url = f"/api/v1/jobs/{scan['ingest_job_id']}"
+    done = client.get(url, headers=curator.headers).json()
+    assert done["status"] == "succeeded" and done["attempts"] == 1
+    ingest(client, int(scan["ingest_job_id"]))  # type: ignore[arg-type]
+    again = client.get(url, headers=curator.headers).json()
+    assert again == done  # not claimed again: no second attempt, nothing rewritten
 
 
 @pytest.mark.parametrize(

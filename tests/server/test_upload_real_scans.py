@@ -18,7 +18,7 @@ from server.db.session import Database
 from server.settings import Settings
 from spherelabel.io import write_scan
 from spherelabel.scan import Scan as CloudScan
-from workers.ingest import run_ingest
+from tests.conftest import run_as_worker
 
 from .conftest import TEST_GRID, Account, new_project, toy_scan, unique
 
@@ -48,12 +48,7 @@ def detail(client: TestClient, account: Account, scan_id: object) -> dict[str, o
 
 
 def run_job(client: TestClient, job_id: object) -> None:
-    state = client.app.state  # type: ignore[attr-defined]
-    run_ingest(
-        session_factory=state.db.session_factory,
-        storage=state.storage,
-        job_id=int(job_id),  # type: ignore[call-overload]
-    )
+    run_as_worker(client.app.state.settings, int(job_id))  # type: ignore[attr-defined,call-overload]
 
 
 def shell(n: int, seed: int = 0, radius: float = 6.0, *, upper: bool = False) -> CloudScan:

@@ -146,7 +146,6 @@ def deployment(
 def _template(ctx: WorkerContext, root: Path) -> tuple[int, int]:
     from spherelabel.io import write_scan
     from spherelabel.synthetic import SynthParams, generate_scan
-    from workers.ingest import run_ingest
 
     params = SynthParams(step_v_deg=1.0, step_h_deg=1.0)
     with ctx.db.session_factory() as session:
@@ -178,7 +177,7 @@ def _template(ctx: WorkerContext, root: Path) -> tuple[int, int]:
         jobs = list(session.scalars(sa.select(Job.id).where(Job.project_id == project.id)))
         project_id, user_id = project.id, user.id
     for job_id in jobs:
-        run_ingest(session_factory=ctx.db.session_factory, storage=ctx.storage, job_id=job_id)
+        run_job(ctx, job_id)
     with ctx.db.session_factory() as session:
         for scan in session.scalars(sa.select(Scan).where(Scan.project_id == project_id)):
             assert scan.head_version == 1, scan.error
