@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 import sqlalchemy as sa
 
-from contracts.jobs import IngestPayload
-from server.db import Job, JobStatus, JobType, Project, Scan, ScanStatus
+from contracts.jobs import FeaturesPayload, IngestPayload
+from server.db import Artefact, Job, JobStatus, JobType, Project, Scan, ScanStatus
 from server.services import jobs as jobs_service
 from workers.ingest import ingest_body
 from workers.jobrun import JobRun, Outcome, execute
@@ -46,7 +48,7 @@ def test_an_ingest_reports_its_stages_and_ends_ready(env: Env) -> None:
     assert job.result["shape"] == [scan.height, scan.width]
     assert job.result["artefacts"] > 0 and job.result["predict_job_id"] is None
     assert job.result["label_version"] is None  # the scan had labels: nothing imported again
-    stages = [m for _, m in run.seen if not m.startswith(("features", "maps"))]
+    stages = [m for _, m in run.seen]
     for stage in ["reading", "scanner pose", "projecting", "storing artefacts", "saving"]:
         assert stage in stages, stages
     assert stages.index("reading") < stages.index("projecting") < stages.index("saving")
@@ -54,6 +56,27 @@ def test_an_ingest_reports_its_stages_and_ends_ready(env: Env) -> None:
     assert fractions == sorted(fractions) and fractions[-1] == 0.97
     assert scan_row(env, scan.id).status is ScanStatus.ready
     assert not run.claim()  # finished: a second delivery claims nothing
+
+
+def test_a_features_job_recomputes_with_its_overrides(env: Env) -> None:
+    scan = env.scans()[1]
+    payload = FeaturesPayload(scan_id=scan.id, features={"radius": 0.3})
+    job_id = env.submit(JobType.features, payload, scan_id=scan.id)
+    env.drain()
+    job = env.job(job_id)
+    assert job.status is JobStatus.succeeded and job.message == "ready", job.error
+    with env.ctx.db.session_factory() as session:
+        sha = session.scalar(
+            sa.select(Artefact.sha256).where(
+                Artefact.scan_id == scan.id,
+                Artefact.prediction_id.is_(None),
+                Artefact.name == "manifest.json",
+            )
+        )
+    assert sha is not None
+    manifest = json.loads(env.ctx.storage.read_bytes(sha))
+    assert manifest["features"]["radius"] == 0.3  # the project's is 0.5
+    assert manifest["features"]["max_neighbors"] == 20  # the rest are the project's
 
 
 def test_a_cancel_stops_the_ingest_and_fails_its_scan(env: Env) -> None:
