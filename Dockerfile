@@ -1,17 +1,55 @@
 # One image for every SphereLabel service (server, worker, viewer); the command picks the role.
-FROM python:3.11-slim-bookworm
-RUN apt-get update && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 curl \
-    && rm -rf /var/lib/apt/lists/*
-WORKDIR /app
-COPY pyproject.toml README.md ./
-COPY spherelabel spherelabel
-COPY models models
-COPY server server
-COPY workers workers
-COPY frontend frontend
-RUN pip install --no-cache-dir .
-ENV SPHERELABEL_DATA_DIR=/data \
+#   docker build -t spherelabel .                                     CPU torch from the PyTorch index
+#   docker build --build-arg TORCH_INDEX_URL=https://download.pytorch.org/whl/cu128 -t spherelabel:gpu .
+#   podman build --build-arg BASE_IMAGE=localhost/debian-base:bookworm …   no registry (see docs/deploy.md)
+# BASE_IMAGE: any Debian bookworm image whose python3 (3.11+) has venv.
+ARG BASE_IMAGE=python:3.11-slim-bookworm
+
+FROM ${BASE_IMAGE} AS build
+# Where torch and torchvision come from: the CPU builds by default (a CUDA build is ~5 GB more);
+# empty = PyPI and docker/local/ only. TORCH_SPEC pins them when several builds are on offer.
+ARG TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu
+ARG TORCH_SPEC="torch torchvision"
+# docker/local/ is empty in the repository. A machine without the public indexes puts wheels there
+# (pip's --find-links) and, behind a TLS-intercepting proxy, its CA bundle as ca.crt.
+COPY docker/local/ /tmp/local/
+RUN python3 -m venv /opt/spherelabel
+ENV PATH=/opt/spherelabel/bin:$PATH \
+    PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_FIND_LINKS=/tmp/local
+RUN if [ -f /tmp/local/ca.crt ]; then export PIP_CERT=/tmp/local/ca.crt; fi \
+    && pip install ${TORCH_INDEX_URL:+--extra-index-url "$TORCH_INDEX_URL"} $TORCH_SPEC
+# The dependencies alone first (from pyproject.toml), so that a change of the sources reuses this layer.
+COPY pyproject.toml README.md /tmp/src/
+RUN if [ -f /tmp/local/ca.crt ]; then export PIP_CERT=/tmp/local/ca.crt; fi \
+    && python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/src/pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
+    && pip install -r /tmp/requirements.txt
+COPY spherelabel /tmp/src/spherelabel
+COPY models /tmp/src/models
+COPY server /tmp/src/server
+COPY workers /tmp/src/workers
+RUN pip install --no-deps /tmp/src && rm -rf /tmp/src
+
+FROM ${BASE_IMAGE}
+# A fixed uid so that a shared data folder (NFS, bind mount) can be given to it on every machine.
+RUN groupadd --system --gid 10001 spherelabel \
+    && useradd --system --uid 10001 --gid 10001 --home-dir /home/spherelabel --create-home spherelabel \
+    && mkdir -p /data && chown spherelabel:spherelabel /data
+COPY --from=build --chown=spherelabel:spherelabel /opt/spherelabel /opt/spherelabel
+COPY frontend/index.html /app/frontend/index.html
+COPY frontend/css /app/frontend/css
+COPY frontend/js /app/frontend/js
+ENV PATH=/opt/spherelabel/bin:$PATH \
+    PYTHONUNBUFFERED=1 \
+    SPHERELABEL_DATA_DIR=/data \
     SPHERELABEL_FRONTEND_DIR=/app/frontend
+USER spherelabel
+WORKDIR /home/spherelabel
+# numba compiles every kernel on first use (about a minute): do it here, as the user that runs the
+# services, so that the cache lies in the install (in-tree, where the package's source check sees it)
+# and every container starts warm. A machine with another CPU compiles once into its container.
+RUN spherelabel synth --out /tmp/warm --step 2 --seed 1 >/dev/null \
+    && spherelabel project /tmp/warm/*.laz --out /tmp/warm/projected >/dev/null \
+    && rm -rf /tmp/warm
 VOLUME /data
 EXPOSE 8000 8080
 CMD ["spherelabel", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -1,15 +1,19 @@
 # SphereLabel scaled out: PostgreSQL + Redis, the API server, workers and the 3D viewer on one data volume.
 # Settings come from .env (see .env.example). GPU workers: `docker compose --profile gpu up`.
+# Compose variables: DATA_VOLUME (a named volume, or a path such as an NFS mount: see docs/deploy.md),
+# SERVER_PORT, VIEWER_PORT, VIEWER_PROJECT, SPHERELABEL_IMAGE, POSTGRES_IMAGE, REDIS_IMAGE.
 x-app: &app
   build: .
-  image: spherelabel:latest
-  env_file: .env
+  image: ${SPHERELABEL_IMAGE:-spherelabel:latest}
+  env_file:
+    - path: .env
+      required: false
   environment:
     SPHERELABEL_DATA_DIR: /data
     SPHERELABEL_DATABASE_URL: postgresql+psycopg://spherelabel:spherelabel@postgres:5432/spherelabel
     SPHERELABEL_QUEUE_URL: redis://redis:6379/0
   volumes:
-    - data:/data
+    - ${DATA_VOLUME:-data}:/data
   depends_on:
     postgres:
       condition: service_healthy
@@ -18,7 +22,7 @@ x-app: &app
 
 services:
   postgres:
-    image: postgres:16
+    image: ${POSTGRES_IMAGE:-postgres:16}
     environment:
       POSTGRES_USER: spherelabel
       POSTGRES_PASSWORD: spherelabel
@@ -31,8 +35,10 @@ services:
       retries: 10
 
   redis:
-    image: redis:7
+    image: ${REDIS_IMAGE:-redis:7}
     command: ["redis-server", "--appendonly", "yes"]
+    volumes:
+      - redisdata:/data
     healthcheck:
       test: ["CMD", "redis-cli", "ping"]
       interval: 5s
@@ -42,10 +48,11 @@ services:
     <<: *app
     command: ["spherelabel", "serve", "--host", "0.0.0.0", "--port", "8000"]
     ports:
-      - "8000:8000"
+      - "${SERVER_PORT:-8000}:8000"
     healthcheck:
-      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8000/api/v1/health"]
+      test: ["CMD", "python3", "-c", "import sys, urllib.request as u; sys.exit(u.urlopen('http://127.0.0.1:8000/api/v1/health', timeout=4).status != 200)"]
       interval: 10s
+      timeout: 5s
       retries: 6
 
   worker:
@@ -85,8 +92,14 @@ services:
       viewer-folders:
         condition: service_completed_successfully
     ports:
-      - "8080:8080"
+      - "${VIEWER_PORT:-8080}:8080"
+    healthcheck:
+      test: ["CMD", "python3", "-c", "import sys, urllib.request as u; sys.exit(u.urlopen('http://127.0.0.1:8080/', timeout=4).status != 200)"]
+      interval: 10s
+      timeout: 5s
+      retries: 6
 
 volumes:
   data:
   pgdata:
+  redisdata:
