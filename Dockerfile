@@ -13,15 +13,14 @@ ARG TORCH_SPEC="torch torchvision"
 # docker/local/ is empty in the repository. A machine without the public indexes puts wheels there
 # (pip's --find-links) and, behind a TLS-intercepting proxy, its CA bundle as ca.crt.
 COPY docker/local/ /tmp/local/
-RUN python3 -m venv /opt/spherelabel
-ENV PATH=/opt/spherelabel/bin:$PATH \
+RUN python3 -m venv /opt/spherelabel \
+    && cp "$([ -f /tmp/local/ca.crt ] && echo /tmp/local/ca.crt || echo /etc/ssl/certs/ca-certificates.crt)" /tmp/pip-ca.crt
+ENV PATH=/opt/spherelabel/bin:$PATH PIP_CERT=/tmp/pip-ca.crt \
     PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_FIND_LINKS=/tmp/local
-RUN if [ -f /tmp/local/ca.crt ]; then export PIP_CERT=/tmp/local/ca.crt; fi \
-    && pip install ${TORCH_INDEX_URL:+--extra-index-url "$TORCH_INDEX_URL"} $TORCH_SPEC
+RUN pip install ${TORCH_INDEX_URL:+--extra-index-url "$TORCH_INDEX_URL"} $TORCH_SPEC
 # The dependencies alone first (from pyproject.toml), so that a change of the sources reuses this layer.
 COPY pyproject.toml README.md /tmp/src/
-RUN if [ -f /tmp/local/ca.crt ]; then export PIP_CERT=/tmp/local/ca.crt; fi \
-    && python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/src/pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
+RUN python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/src/pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
     && pip install -r /tmp/requirements.txt
 COPY spherelabel /tmp/src/spherelabel
 COPY models /tmp/src/models

@@ -3,7 +3,7 @@ PY := .venv/bin/python
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: setup test demo bench lint fast
+.PHONY: setup test demo bench lint fast compose-smoke
 
 setup:
 	@scripts/setup.sh
@@ -19,6 +19,10 @@ demo: setup
 
 bench: setup
 	.venv/bin/spherelabel bench all --json docs/bench/latest.json
+
+# The compose deployment under podman, for real (minutes; not part of `make test`): docs/deploy.md.
+compose-smoke: setup
+	scripts/compose-smoke.sh
 
 lint: setup
 	$(PY) -m ruff check spherelabel models server workers tests

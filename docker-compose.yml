@@ -10,8 +10,10 @@ x-app: &app
       required: false
   environment:
     SPHERELABEL_DATA_DIR: /data
-    SPHERELABEL_DATABASE_URL: postgresql+psycopg://spherelabel:spherelabel@postgres:5432/spherelabel
-    SPHERELABEL_QUEUE_URL: redis://redis:6379/0
+    # `environment` wins over env_file: the URLs are compose variables so that a worker machine's
+    # .env can point them at the first machine's services
+    SPHERELABEL_DATABASE_URL: ${SPHERELABEL_DATABASE_URL:-postgresql+psycopg://spherelabel:spherelabel@postgres:5432/spherelabel}
+    SPHERELABEL_QUEUE_URL: ${SPHERELABEL_QUEUE_URL:-redis://redis:6379/0}
   volumes:
     - ${DATA_VOLUME:-data}:/data
   depends_on:
