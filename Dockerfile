@@ -19,9 +19,10 @@ ENV PATH=/opt/spherelabel/bin:$PATH PIP_CERT=/tmp/pip-ca.crt \
     PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_FIND_LINKS=/tmp/local
 RUN pip install ${TORCH_INDEX_URL:+--extra-index-url "$TORCH_INDEX_URL"} $TORCH_SPEC
 # The dependencies alone first (from pyproject.toml), so that a change of the sources reuses this layer.
-COPY pyproject.toml README.md /tmp/src/
+COPY pyproject.toml /tmp/src/
 RUN python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/src/pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
     && pip install -r /tmp/requirements.txt
+COPY README.md /tmp/src/
 COPY spherelabel /tmp/src/spherelabel
 COPY models /tmp/src/models
 COPY server /tmp/src/server
@@ -46,8 +47,8 @@ WORKDIR /home/spherelabel
 # numba compiles every kernel on first use (about a minute): do it here, as the user that runs the
 # services, so that the cache lies in the install (in-tree, where the package's source check sees it)
 # and every container starts warm. A machine with another CPU compiles once into its container.
-RUN spherelabel synth --out /tmp/warm --step 2 --seed 1 >/dev/null \
-    && spherelabel project /tmp/warm/*.laz --out /tmp/warm/projected >/dev/null \
+RUN spherelabel synth --out /tmp/warm --step 2 --seed 1 --format ply >/dev/null \
+    && spherelabel project /tmp/warm/*.ply --out /tmp/warm/projected >/dev/null \
     && rm -rf /tmp/warm
 VOLUME /data
 EXPOSE 8000 8080

@@ -75,6 +75,18 @@ build=(nice -n 10 podman build --network host --build-arg BASE_IMAGE="$base" -q)
 build_s=$(($(date +%s) - t0))
 size_mb=$(($(podman image inspect --format '{{.Size}}' "$SPHERELABEL_IMAGE") / 1000000))
 
+# --- anchor: one synthetic scan projected in a fresh container (numba's cache built with the image)
+# and on this machine's own install (its cache warm), same run
+"$PY" -m spherelabel.cli.main synth --out "$work/scans" --scans 3 --format ply --step 1 >/dev/null
+scan=$(cd "$work/scans" && ls ./*.ply | head -1)
+t0=$(date +%s.%N)
+podman run --rm -v "$work/scans:/scans:ro" "$SPHERELABEL_IMAGE" \
+  spherelabel project "/scans/$scan" --out /tmp/anchor --no-previews >/dev/null
+t1=$(date +%s.%N)
+"$PY" -m spherelabel.cli.main project "$work/scans/$scan" --out "$work/anchor" --no-previews >/dev/null
+t2=$(date +%s.%N)
+anchor=$("$PY" -c "print(f'project one scan: container {$t1 - $t0:.1f} s, host {$t2 - $t1:.1f} s')")
+
 # --- up: podman before 4.6 ignores depends_on's health conditions, so the order is kept here
 wait_healthy() { # container, seconds: podman runs no health timers without systemd, so run the check
   local deadline=$(($(date +%s) + $2))
@@ -98,7 +110,6 @@ up_s=$(($(date +%s) - t0))
 # --- the work: a user, scans, ingest, training with a worker killed, predictions
 password=$("$PY" -c "import secrets; print(secrets.token_urlsafe(16))")
 podman exec "$(ctr server)" spherelabel users add smoke --role admin --password "$password" >/dev/null
-"$PY" -m spherelabel.cli.main synth --out "$work/scans" --scans 3 --format ply --step 1 >/dev/null
 stamp "uploading, ingesting, training (one worker is killed on the way)"
 t0=$(date +%s)
 result=$("$PY" scripts/compose_smoke_api.py --server "http://127.0.0.1:$SERVER_PORT" \
@@ -117,4 +128,4 @@ grep -qi "<html" <<<"$page" || die "the viewer page is no HTML page"
 stamp "tearing down"
 "${compose[@]}" down -v -t 5 >/dev/null 2>&1
 total_s=$(($(date +%s) - t_start))
-echo "compose-smoke: ok: build ${build_s} s (image ${size_mb} MB), first up ${up_s} s, work ${work_s} s, total ${total_s} s; $result"
+echo "compose-smoke: ok: build ${build_s} s (image ${size_mb} MB), first up ${up_s} s, work ${work_s} s, total ${total_s} s; ${anchor}; $result"

@@ -93,6 +93,7 @@ def test_the_services_run_as_an_unprivileged_user() -> None:
 
 def test_nothing_the_image_leaves_out_is_needed_by_it() -> None:
     ignored = (REPO / ".dockerignore").read_text().split()
-    copied = re.findall(r"^COPY (?!--from)(?:--\S+ )*(\S+)", (REPO / "Dockerfile").read_text(), re.M)
+    dockerfile = (REPO / "Dockerfile").read_text()
+    copied = re.findall(r"^COPY (?!--from)(?:--\S+ )*(\S+)", dockerfile, re.M)
     assert copied and not [c for c in copied if c.rstrip("/") in ignored]
     assert "frontend/node_modules" in ignored and ".git" in ignored
