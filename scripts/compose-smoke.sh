@@ -8,8 +8,8 @@
 #   scripts/compose-smoke.sh            (make compose-smoke)
 # Needs root, podman, mmdebstrap and podman-compose (pip install podman-compose). Settings:
 #   SERVER_PORT, VIEWER_PORT   published ports (18000, 18080: beside a development server's)
-#   SMOKE_TORCH                the torch wheels of the image, fetched with this machine's pip
-#                              settings (default the CPU build; see docs/deploy.md)
+#   SMOKE_TORCH, SMOKE_TORCH_INDEX_URL   the image's TORCH_SPEC and TORCH_INDEX_URL (default: torch
+#                              2.14.1 and torchvision 0.29.1 from PyPI; see docs/deploy.md)
 #   KEEP_IMAGES=0              also remove the images at the end (default: kept, the cache)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -40,6 +40,12 @@ compose=("$compose_bin" --in-pod false -p "$project" -f docker-compose.yml -f do
 base=localhost/debian-base:bookworm
 ctr() { echo "${project}_$1_1"; }
 
+teardown() { # by label: compose down knows one worker only (the scale is not part of the files)
+  local label=com.docker.compose.project=$project
+  podman ps -a -q --filter "label=$label" | xargs -r podman rm -f -t 5 >/dev/null 2>&1 || true
+  podman volume ls -q --filter "label=$label" | xargs -r podman volume rm -f >/dev/null 2>&1 || true
+  podman network ls -q --filter "label=$label" | xargs -r podman network rm -f >/dev/null 2>&1 || true
+}
 cleanup() {
   rc=$?
   if [ "$rc" != 0 ]; then
@@ -48,8 +54,7 @@ cleanup() {
       podman logs --tail 30 "$(ctr "$name")" >&2 2>/dev/null || true
     done
   fi
-  "${compose[@]}" down -v -t 5 >/dev/null 2>&1 || true
-  podman volume rm -f "${project}_pgdata" "${project}_redisdata" >/dev/null 2>&1 || true
+  teardown
   if [ "${KEEP_IMAGES:-1}" = 0 ]; then
     podman rmi -f "$SPHERELABEL_IMAGE" "$POSTGRES_IMAGE" "$REDIS_IMAGE" >/dev/null 2>&1 || true
   fi
@@ -64,12 +69,11 @@ trap 'exit 130' INT TERM
 stamp "building images"
 t0=$(date +%s)
 nice -n 10 scripts/build-base-image.sh "$base" >&2
-read -r -a torch <<<"${SMOKE_TORCH:-torch==2.13.0+cpu torchvision==0.28.0}"
-"$PY" -m pip download -q --no-deps --only-binary :all: -d docker/local "${torch[@]}" >&2
 cert=$("$PY" -m pip config get global.cert 2>/dev/null || true)
 [ -z "$cert" ] || [ ! -f "$cert" ] || cmp -s "$cert" docker/local/ca.crt || cp "$cert" docker/local/ca.crt
 build=(nice -n 10 podman build --network host --build-arg BASE_IMAGE="$base" -q)
-"${build[@]}" --build-arg TORCH_INDEX_URL= --build-arg TORCH_SPEC="${torch[*]}" -t "$SPHERELABEL_IMAGE" . >/dev/null
+"${build[@]}" --build-arg TORCH_INDEX_URL="${SMOKE_TORCH_INDEX_URL:-}" \
+  --build-arg TORCH_SPEC="${SMOKE_TORCH:-torch==2.14.1 torchvision==0.29.1}" -t "$SPHERELABEL_IMAGE" . >/dev/null
 "${build[@]}" -f docker/postgres.Dockerfile -t "$POSTGRES_IMAGE" . >/dev/null
 "${build[@]}" -f docker/redis.Dockerfile -t "$REDIS_IMAGE" . >/dev/null
 build_s=$(($(date +%s) - t0))
@@ -117,15 +121,18 @@ result=$("$PY" scripts/compose_smoke_api.py --server "http://127.0.0.1:$SERVER_P
   --workers "$(ctr worker)" "${project}_worker_2" --podman podman) || exit 1
 work_s=$(($(date +%s) - t0))
 
-# --- the viewer on the project: viewer-folders runs first, then the viewer
+# --- the viewer on the project: viewer-folders runs first, then the viewer. --no-deps: podman 4.3
+# cannot start a container whose dependencies have dependencies of their own ("not found in input list")
 stamp "starting the viewer"
-"${compose[@]}" up -d viewer >/dev/null 2>&1
+"${compose[@]}" up -d --no-deps viewer-folders >/dev/null 2>&1
+[ "$(timeout 300 podman wait "$(ctr viewer-folders)")" = 0 ] || die "viewer-folders failed"
+"${compose[@]}" up -d --no-deps viewer >/dev/null 2>&1
 wait_healthy "$(ctr viewer)" 180
-[ "$(podman inspect --format '{{.State.ExitCode}}' "$(ctr viewer-folders)")" = 0 ] || die "viewer-folders failed"
 page=$(curl -fsS "http://127.0.0.1:$VIEWER_PORT/") || die "viewer page through port $VIEWER_PORT failed"
 grep -qi "<html" <<<"$page" || die "the viewer page is no HTML page"
 
 stamp "tearing down"
-"${compose[@]}" down -v -t 5 >/dev/null 2>&1
+teardown
+[ -z "$(podman ps -a -q --filter "label=com.docker.compose.project=$project")" ] || die "containers left"
 total_s=$(($(date +%s) - t_start))
 echo "compose-smoke: ok: build ${build_s} s (image ${size_mb} MB), first up ${up_s} s, work ${work_s} s, total ${total_s} s; ${anchor}; $result"

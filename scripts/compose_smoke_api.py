@@ -142,8 +142,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         running = [m for m in members if m["status"] == "running" and m["progress"] > 0]
         if len(running) == 2 and running[0]["worker"] != running[1]["worker"]:
             return members
-        if any(m["status"] in ("failed", "cancelled") for m in members):
-            raise SmokeError(f"a member ended early: {members}")
+        for m in members:
+            if m["status"] in ("failed", "cancelled"):
+                raise SmokeError(f"member job {m['id']} {m['status']}: {m['message']}")
         return None
 
     members = wait_for("both members training on two workers", members_on_two_workers, 300)
@@ -199,7 +200,7 @@ def main() -> None:
     p.add_argument("--scans", required=True, help="folder of labelled synthetic PLY scans")
     p.add_argument("--workers", required=True, nargs=2, help="the two worker containers")
     p.add_argument("--podman", default="podman", help="podman command line (with global flags)")
-    p.add_argument("--epochs", type=int, default=40)
+    p.add_argument("--epochs", type=int, default=25)
     p.add_argument("--timeout-s", type=float, default=600)
     args = p.parse_args()
     try:
