@@ -15,8 +15,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 t_start=$(date +%s)
 stamp() { echo "compose-smoke: $(date -u +%H:%M:%S) $*" >&2; }
-die() { echo "compose-smoke: $*" >&2; exit 2; }
+die() { echo "compose-smoke: $*" >&2; exit 2; }  # cannot run here
+fail() { echo "compose-smoke: $*" >&2; exit 1; } # ran, and a step did not do what it should
 
+[ "$(id -u)" = 0 ] || die "run as root (rootful podman; the scratch data folder is given to uid 10001)"
 for tool in podman mmdebstrap; do command -v "$tool" >/dev/null || die "$tool not found (apt-get install $tool)"; done
 compose_bin=$(command -v podman-compose || true)
 [ -n "$compose_bin" ] || [ ! -x .venv/bin/podman-compose ] || compose_bin=.venv/bin/podman-compose
@@ -95,7 +97,7 @@ anchor=$("$PY" -c "print(f'project one scan: container {$t1 - $t0:.1f} s, host {
 wait_healthy() { # container, seconds: podman runs no health timers without systemd, so run the check
   local deadline=$(($(date +%s) + $2))
   until podman healthcheck run "$1" >/dev/null 2>&1; do
-    [ "$(date +%s)" -lt "$deadline" ] || die "$1 not healthy after $2 s"
+    [ "$(date +%s)" -lt "$deadline" ] || fail "$1 not healthy after $2 s"
     sleep 2
   done
 }
@@ -107,9 +109,9 @@ wait_healthy "$(ctr postgres)" 120
 wait_healthy "$(ctr redis)" 60
 "${compose[@]}" up -d --scale worker=2 server worker >/dev/null 2>&1
 wait_healthy "$(ctr server)" 300
-curl -fsS "http://127.0.0.1:$SERVER_PORT/api/v1/health" >/dev/null || die "health through port $SERVER_PORT failed"
+curl -fsS "http://127.0.0.1:$SERVER_PORT/api/v1/health" >/dev/null || fail "health through port $SERVER_PORT failed"
 up_s=$(($(date +%s) - t0))
-[ "$(podman exec "$(ctr server)" id -u)" = 10001 ] || die "the server runs as root"
+[ "$(podman exec "$(ctr server)" id -u)" = 10001 ] || fail "the server runs as root"
 
 # --- the work: a user, scans, ingest, training with a worker killed, predictions
 password=$("$PY" -c "import secrets; print(secrets.token_urlsafe(16))")
@@ -125,14 +127,14 @@ work_s=$(($(date +%s) - t0))
 # cannot start a container whose dependencies have dependencies of their own ("not found in input list")
 stamp "starting the viewer"
 "${compose[@]}" up -d --no-deps viewer-folders >/dev/null 2>&1
-[ "$(timeout 300 podman wait "$(ctr viewer-folders)")" = 0 ] || die "viewer-folders failed"
+[ "$(timeout 300 podman wait "$(ctr viewer-folders)")" = 0 ] || fail "viewer-folders failed"
 "${compose[@]}" up -d --no-deps viewer >/dev/null 2>&1
 wait_healthy "$(ctr viewer)" 180
-page=$(curl -fsS "http://127.0.0.1:$VIEWER_PORT/") || die "viewer page through port $VIEWER_PORT failed"
-grep -qi "<html" <<<"$page" || die "the viewer page is no HTML page"
+page=$(curl -fsS "http://127.0.0.1:$VIEWER_PORT/") || fail "viewer page through port $VIEWER_PORT failed"
+grep -qi "<html" <<<"$page" || fail "the viewer page is no HTML page"
 
 stamp "tearing down"
 teardown
-[ -z "$(podman ps -a -q --filter "label=com.docker.compose.project=$project")" ] || die "containers left"
+[ -z "$(podman ps -a -q --filter "label=com.docker.compose.project=$project")" ] || fail "containers left"
 total_s=$(($(date +%s) - t_start))
 echo "compose-smoke: ok: build ${build_s} s (image ${size_mb} MB), first up ${up_s} s, work ${work_s} s, total ${total_s} s; ${anchor}; $result"
