@@ -18,16 +18,10 @@ RUN python3 -m venv /opt/spherelabel \
 ENV PATH=/opt/spherelabel/bin:$PATH PIP_CERT=/tmp/pip-ca.crt \
     PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_FIND_LINKS=/tmp/local
 RUN pip install ${TORCH_INDEX_URL:+--extra-index-url "$TORCH_INDEX_URL"} $TORCH_SPEC
-# The dependencies alone first (from pyproject.toml), so that a change of the sources reuses this layer.
+# The dependencies (from pyproject.toml); the packages themselves are installed in the second stage.
 COPY pyproject.toml /tmp/src/
 RUN python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/src/pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
     && pip install -r /tmp/requirements.txt
-COPY README.md /tmp/src/
-COPY spherelabel /tmp/src/spherelabel
-COPY models /tmp/src/models
-COPY server /tmp/src/server
-COPY workers /tmp/src/workers
-RUN pip install --no-deps /tmp/src && rm -rf /tmp/src
 
 FROM ${BASE_IMAGE}
 # A fixed uid so that a shared data folder (NFS, bind mount) can be given to it on every machine.
@@ -44,6 +38,14 @@ ENV PATH=/opt/spherelabel/bin:$PATH \
     SPHERELABEL_FRONTEND_DIR=/app/frontend
 USER spherelabel
 WORKDIR /home/spherelabel
+# The packages last, in this stage: an edit of the sources rebuilds from here, not the environment.
+COPY --chown=spherelabel:spherelabel pyproject.toml README.md /tmp/src/
+COPY --chown=spherelabel:spherelabel spherelabel /tmp/src/spherelabel
+COPY --chown=spherelabel:spherelabel models /tmp/src/models
+COPY --chown=spherelabel:spherelabel server /tmp/src/server
+COPY --chown=spherelabel:spherelabel workers /tmp/src/workers
+RUN pip install --no-deps --no-build-isolation --no-cache-dir --disable-pip-version-check /tmp/src \
+    && rm -rf /tmp/src
 # numba compiles every kernel on first use (about a minute): do it here, as the user that runs the
 # services, so that the cache lies in the install (in-tree, where the package's source check sees it)
 # and every container starts warm. A machine with another CPU compiles once into its container.

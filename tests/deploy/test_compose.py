@@ -87,8 +87,10 @@ def test_the_services_run_as_an_unprivileged_user() -> None:
     dockerfile = (REPO / "Dockerfile").read_text()
     (user,) = re.findall(r"^USER (\S+)", dockerfile, re.M)
     assert user != "root" and f"--uid 10001 --gid 10001 --home-dir /home/{user}" in dockerfile
-    final = dockerfile.rsplit("\nFROM ", 1)[1]  # the runtime stage installs nothing to build
-    assert "pip install" not in final and "apt-get" not in final
+    final = dockerfile.rsplit("\nFROM ", 1)[1]  # the runtime stage fetches nothing
+    assert "apt-get" not in final
+    (install,) = re.findall(r"pip install[^\n]*", final)  # the packages, offline
+    assert "--no-deps --no-build-isolation" in install and "/tmp/src" in install
 
 
 def test_nothing_the_image_leaves_out_is_needed_by_it() -> None:
