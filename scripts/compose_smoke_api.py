@@ -3,9 +3,10 @@
 Logs in, creates a project, uploads labelled synthetic scans (their ground truth becomes label
 version 1), waits for the ingests, starts a two-member train job, kills the container of the
 worker that trains a member once both workers train one, and checks that the member is taken
-over by the other worker, that the training registers a model version and that its predictions
-can be read as a layer. Prints one JSON object (timings, workers seen) on stdout; exits 1 with
-the reason on stderr when a step fails. Standard library only (runs with any python3).
+over by the other worker and that the training registers and promotes a model version; then
+predicts a scan with it and reads the prediction as a layer. Prints one JSON object (timings,
+workers seen) on stdout; exits 1 with the reason on stderr when a step fails. Standard library
+only (runs with any python3).
 """
 
 from __future__ import annotations
@@ -168,13 +169,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     train_s = time.monotonic() - t0
     takeover_s = time.monotonic() - killed_at
 
-    def predicted() -> bool:
-        jobs = api.json("GET", f"/jobs?type=predict&project_id={project['id']}")
-        if any(j["status"] == "failed" for j in jobs):
-            raise SmokeError(f"a predict job failed: {[j['message'] for j in jobs]}")
-        return bool(jobs) and all(j["status"] == "succeeded" for j in jobs)
+    if not job["result"].get("promoted"):
+        raise SmokeError(f"the new model version is not active: {job['result'].get('decision')}")
+    # the promotion re-predicts only scans not fully labelled, and these carry their ground truth
+    payload = {"project_id": project["id"], "scan_ids": [scans[0]["id"]]}
+    predict = api.json("POST", "/jobs", {"type": "predict", "payload": payload})
 
-    wait_for("the predictions", predicted, args.timeout_s, 2.0)
+    def predicted() -> dict[str, Any] | None:
+        job = api.json("GET", f"/jobs/{predict['id']}")
+        return job if job["status"] in ("succeeded", "failed", "cancelled") else None
+
+    job = wait_for("the prediction", predicted, args.timeout_s, 2.0)
+    if job["status"] != "succeeded":
+        raise SmokeError(f"predict job {job['status']}: {job['message']}")
     status, png = api.call("GET", f"/scans/{scans[0]['id']}/layers/pseudo_label.png")
     if status != 200 or not png.startswith(PNG):
         raise SmokeError(f"pseudo_label.png: {status} {png[:40]!r}")
@@ -200,7 +207,7 @@ def main() -> None:
     p.add_argument("--scans", required=True, help="folder of labelled synthetic PLY scans")
     p.add_argument("--workers", required=True, nargs=2, help="the two worker containers")
     p.add_argument("--podman", default="podman", help="podman command line (with global flags)")
-    p.add_argument("--epochs", type=int, default=25)
+    p.add_argument("--epochs", type=int, default=12)
     p.add_argument("--timeout-s", type=float, default=600)
     args = p.parse_args()
     try:
