@@ -60,7 +60,6 @@ cleanup() {
   if [ "${KEEP_IMAGES:-1}" = 0 ]; then
     podman rmi -f "$SPHERELABEL_IMAGE" "$POSTGRES_IMAGE" "$REDIS_IMAGE" >/dev/null 2>&1 || true
   fi
-  podman image prune -f >/dev/null 2>&1 || true # the dangling layers of a rebuilt image
   rm -rf "$work"
   exit "$rc"
 }
@@ -73,12 +72,16 @@ t0=$(date +%s)
 nice -n 10 scripts/build-base-image.sh "$base" >&2
 cert=$("$PY" -m pip config get global.cert 2>/dev/null || true)
 [ -z "$cert" ] || [ ! -f "$cert" ] || cmp -s "$cert" docker/local/ca.crt || cp "$cert" docker/local/ca.crt
+before=$(podman image inspect --format '{{.Id}}' "$SPHERELABEL_IMAGE" 2>/dev/null || true)
 build=(nice -n 10 podman build --network host --build-arg BASE_IMAGE="$base" -q)
 "${build[@]}" --build-arg TORCH_INDEX_URL="${SMOKE_TORCH_INDEX_URL:-}" \
   --build-arg TORCH_SPEC="${SMOKE_TORCH:-torch==2.14.1 torchvision==0.29.1}" -t "$SPHERELABEL_IMAGE" . >/dev/null
 "${build[@]}" -f docker/postgres.Dockerfile -t "$POSTGRES_IMAGE" . >/dev/null
 "${build[@]}" -f docker/redis.Dockerfile -t "$REDIS_IMAGE" . >/dev/null
 build_s=$(($(date +%s) - t0))
+# the image a rebuild replaced (gigabytes; the build cache's layers stay)
+[ -z "$before" ] || [ "$before" = "$(podman image inspect --format '{{.Id}}' "$SPHERELABEL_IMAGE")" ] \
+  || podman rmi "$before" >/dev/null 2>&1 || true
 size_mb=$(($(podman image inspect --format '{{.Size}}' "$SPHERELABEL_IMAGE") / 1000000))
 
 # --- anchor: one synthetic scan projected in a fresh container (numba's cache built with the image)
