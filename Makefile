@@ -25,6 +25,6 @@ compose-smoke: setup
 	scripts/compose-smoke.sh
 
 lint: setup
-	$(PY) -m ruff check spherelabel contracts models server workers experiments app tests
-	$(PY) -m ruff format --check spherelabel contracts models server workers experiments app tests
+	$(PY) -m ruff check spherelabel contracts models server workers client experiments app tests scripts
+	$(PY) -m ruff format --check spherelabel contracts models server workers client experiments app tests scripts
 	$(PY) -m mypy
