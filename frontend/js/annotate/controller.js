@@ -7,7 +7,7 @@
  */
 
 import * as api from "../api.js";
-import { h, toast, errorText } from "../dom.js";
+import { toast, errorText } from "../dom.js";
 import { History } from "../history.js";
 import { LabelBuffer, UNLABELLED } from "../labelbuffer.js";
 import { Renderer, makeCanvas, packPalette } from "../renderer.js";
@@ -26,6 +26,8 @@ import { startPresence } from "./presence.js";
 import { buildLayout } from "./layout.js";
 import { OVERLAYS, Overlays } from "./overlays.js";
 import { annotateShortcuts } from "./shortcuts.js";
+import { mountReviewItem, regionFromQuery } from "./reviewitem.js";
+import { automationHooks } from "./hooks.js";
 
 const CB_KEY = "spherelabel.colourblind";
 
@@ -140,7 +142,7 @@ export class AnnotateController {
     this.renderer.draw(this.vp);
     this.minimap.update();
     /** @type {any} */ (window).__firstRenderMs = performance.now() - t0;
-    /** @type {any} */ (window).__annotate = this.automationHooks();
+    /** @type {any} */ (window).__annotate = automationHooks(this);
     dom.screen.focus();
 
     if (draft) {
@@ -151,9 +153,7 @@ export class AnnotateController {
     }
     if (this.reviewId && region) {
       this.canvas?.setRegion(region);
-      dom.reviewBox.append(h("h3", {}, `Review item #${this.reviewId}`),
-        h("p", { class: "muted" }, "Correct the region, then mark it done (saves first)."),
-        h("button", { id: "review-done", class: "primary", onclick: () => this.reviewDone() }, "Mark corrected"));
+      mountReviewItem(dom.reviewBox, this.reviewId, this.project.id, this.session);
     }
     // 2D <-> 3D: regions to the viewer, pixels picked in the viewer centre the canvas
     const { vp, renderer } = this, screen = dom.screen;
@@ -162,27 +162,6 @@ export class AnnotateController {
       centre: (r, c) => { vp.centreOn(r, c, screen.width, screen.height); renderer.request(vp); this.drawOverlay(); this.scheduleMinimap(); } });
     dom.viewer.after(this.link.button);
     if (this.reviewId && region) this.link.sendRegion(region, "review");
-  }
-
-  /** For browser tests and benchmarks: read the mask, an overlay's alpha, find a pixel on screen. */
-  automationHooks() {
-    const { buffer, overlays, vp, W } = this, screen = this.dom.screen;
-    return {
-      /** @param {number} r @param {number} c */
-      labelAt: (r, c) => buffer.data[r * W + c],
-      /** alpha (0–255) of an overlay's own pixel: what the canvas draws there, before blending @param {import('./overlays.js').OverlayId} oid @param {number} r @param {number} c */
-      overlayAlpha: (oid, r, c) => /** @type {CanvasRenderingContext2D} */ (overlays.canvas[oid].getContext("2d")).getImageData(c, r, 1, 1).data[3],
-      /** @param {number} r @param {number} c */
-      toClient: (r, c) => {
-        const b = screen.getBoundingClientRect(), period = W * vp.scale;
-        let [x, y] = vp.toScreen(r + 0.5, c + 0.5);
-        while (x < 0) x += period;
-        while (x >= screen.width && x - period >= 0) x -= period;
-        return [b.left + x, b.top + y];
-      },
-      version: () => this.session.baseVersion,
-      dirty: () => this.session.dirty,
-    };
   }
 
   /** @param {number} v @returns {string} */
@@ -225,17 +204,6 @@ export class AnnotateController {
   }
 
   save() { return this.session.save(); }
-
-  /** "Mark corrected": save, then resolve the review item and go back to the queue. */
-  async reviewDone() {
-    const { session } = this;
-    if (!(await session.save()) && session.dirty) { toast("Save did not go through: the item stays open", "error"); return; }
-    try {
-      await api.resolveReview(Number(this.reviewId), { resolution: "corrected", label_version: session.baseVersion || null });
-      toast("Review item marked corrected");
-      location.hash = `#/review/${this.project.id}`;
-    } catch (e) { toast(errorText(e), "error"); }
-  }
 
   // -- tools, classes, layers --------------------------------------------------------------------
 
@@ -424,11 +392,4 @@ export class AnnotateController {
     this.presence.stop();
     clearTimeout(this._minimapTimer);
   }
-}
-
-/** @param {URLSearchParams} q @returns {api.Region|null} */
-function regionFromQuery(q) {
-  const v = ["r0", "c0", "r1", "c1"].map((k) => Number(q.get(k)));
-  if (v.some((x) => !Number.isFinite(x)) || !q.has("r0")) return null;
-  return { row0: v[0], col0: v[1], row1: v[2], col1: v[3] };
 }
