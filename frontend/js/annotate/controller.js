@@ -64,7 +64,7 @@ export class AnnotateController {
     this.painter.classId = this.palette.find((k) => kept !== null && k.id === Number(kept))?.id ?? (this.palette[0] ? this.palette[0].id : 0);
     this.vp = new Viewport(H, W);
     this.reviewId = query.get("review");
-    /** @type {api.Region|null} the region of the review item (or link) that opened the view */
+    /** @type {api.Region|null} the region in the address (the review item's that opened the view) */
     this.region = regionFromQuery(query);
 
     // a heartbeat: who else has this scan open, and is painting (the session knows my last edit)
