@@ -70,7 +70,10 @@ trap 'exit 130' INT TERM
 stamp "building images"
 t0=$(date +%s)
 nice -n 10 scripts/build-base-image.sh "$base" >&2
-cert=$("$PY" -m pip config get global.cert 2>/dev/null || true)
+# the CA bundle this machine's pip trusts (a TLS-intercepting proxy's): PIP_CERT, pip's own
+# setting, else the system bundle
+cert=${PIP_CERT:-$("$PY" -m pip config list 2>/dev/null | sed -n "s/^global\.cert='\(.*\)'$/\1/p")}
+cert=${cert:-/etc/ssl/certs/ca-certificates.crt}
 [ -z "$cert" ] || [ ! -f "$cert" ] || cmp -s "$cert" docker/local/ca.crt || cp "$cert" docker/local/ca.crt
 before=$(podman image inspect --format '{{.Id}}' "$SPHERELABEL_IMAGE" 2>/dev/null || true)
 build=(nice -n 10 podman build --network host --build-arg BASE_IMAGE="$base" -q)

@@ -27,7 +27,7 @@ def test_new_jobs_appear_live_with_an_eta(
     seeded: Seeded, browser: Any, live_server: LiveServer
 ) -> None:
     from server.db.session import Database
-    from server.services import jobs as jobs_service
+    from workers import job_rows
 
     first = _submit_predict(seeded)  # running when the page opens
     ctx = browser.new_context(viewport=VIEW)
@@ -39,10 +39,10 @@ def test_new_jobs_appear_live_with_an_eta(
     try:
         page.wait_for_selector(f"#jobs-body tr[data-job='{second}']", timeout=15_000)
         with db.session_factory() as session:
-            assert jobs_service.start_job(session, job_id=first, worker="e2e")
+            assert job_rows.start_job(session, job_id=first, worker="e2e")
         page.wait_for_timeout(1500)
         with db.session_factory() as session:
-            jobs_service.report_progress(session, job_id=first, fraction=0.5, message="half")
+            job_rows.report_progress(session, job_id=first, fraction=0.5, message="half")
         row = f"#jobs-body tr[data-job='{first}']"
         page.wait_for_selector(f"{row}[data-status=running] .eta", timeout=15_000)
         assert "left" in page.inner_text(f"{row} .eta")
