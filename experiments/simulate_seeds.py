@@ -1,8 +1,8 @@
 """``simulate`` over several seeds: mean and spread, and a verdict that knows about noise.
 
 Each seed draws other synthetic scans (or the same ``--data`` scans with other seed labels),
-initialisations and random blocks; ``run_seeds`` runs ``models.simulate.run_simulation`` once per
-seed and ``aggregate`` summarises:
+initialisations and random blocks; ``run_seeds`` runs ``experiments.simulate.run_simulation``
+once per seed and ``aggregate`` summarises:
 
 - per strategy and round: mean pixels and mean ± standard deviation (over seeds) of the test mIoU
   without Void, oAcc without Void, the AUPRC of MI and entropy beside the error rate (the AUPRC a

@@ -1,4 +1,4 @@
-"""Tables and figures of a simulated-annotator run (``models.simulate`` results).
+"""Tables and figures of a simulated-annotator run (``experiments.simulate`` results).
 
 Files: ``simulate.json`` (everything), ``simulate.md`` (the tables), ``simulate.png`` (mIoU against
 pixels annotated, one line per strategy, with the fully labelled reference and its 95 % line),

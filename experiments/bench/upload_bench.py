@@ -106,9 +106,9 @@ def _client_run(api: Any, project_id: int, files: list[Path]) -> tuple[float, li
 
 
 def run_upload_benchmark(*, scans: int, step: float, reps: int, json_path: str | None) -> int:
-    from spherelabel.bench.report import markdown_table, write_results
-
     from client.api import Client
+
+    from .report import markdown_table, write_results
 
     work = Path(tempfile.mkdtemp(prefix="sl-bench-upload-"))
     try:
