@@ -89,13 +89,13 @@ size_mb=$(($(podman image inspect --format '{{.Size}}' "$SPHERELABEL_IMAGE") / 1
 
 # --- anchor: one synthetic scan projected in a fresh container (numba's cache built with the image)
 # and on this machine's own install (its cache warm), same run
-"$PY" -m spherelabel.cli.main synth --out "$work/scans" --scans 3 --format ply --step 1 >/dev/null
+"$PY" -m app.main synth --out "$work/scans" --scans 3 --format ply --step 1 >/dev/null
 scan=$(cd "$work/scans" && ls ./*.ply | head -1)
 t0=$(date +%s.%N)
 podman run --rm -v "$work/scans:/scans:ro" "$SPHERELABEL_IMAGE" \
   spherelabel project "/scans/$scan" --out /tmp/anchor --no-previews >/dev/null
 t1=$(date +%s.%N)
-"$PY" -m spherelabel.cli.main project "$work/scans/$scan" --out "$work/anchor" --no-previews >/dev/null
+"$PY" -m app.main project "$work/scans/$scan" --out "$work/anchor" --no-previews >/dev/null
 t2=$(date +%s.%N)
 anchor=$("$PY" -c "print(f'project one scan: container {$t1 - $t0:.1f} s, host {$t2 - $t1:.1f} s')")
 
