@@ -23,6 +23,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,25 @@ from .api_data import copy_previews, prepare
 from .api_load import ClientLog, Record, run_clients, verify
 
 GOALS = {"layer_png_p95_ms": 30.0, "label_save_p95_ms": 100.0}
+
+
+def scratch_database(pg_url: str) -> tuple[str, Callable[[], None]]:
+    """A fresh database on the PostgreSQL server at ``pg_url``: its URL and the call that drops
+    it (connections and all)."""
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    admin = make_url(pg_url)
+    name = f"sl_bench_{secrets.token_hex(4)}"
+    plain = admin.set(drivername="postgresql").render_as_string(hide_password=False)
+    with psycopg.connect(plain, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+
+    def drop() -> None:
+        with psycopg.connect(plain, autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+    return admin.set(database=name).render_as_string(hide_password=False), drop
 
 
 def _free_port() -> int:
@@ -113,18 +133,7 @@ def _one_database(
     from server.settings import Settings
 
     work = Path(tempfile.mkdtemp(prefix=f"sl-bench-{kind}-"))
-    pg_name = None
-    url = ""
-    if kind == "postgresql":
-        import psycopg
-        from sqlalchemy.engine import make_url
-
-        admin = make_url(pg_url)
-        pg_name = f"sl_bench_{secrets.token_hex(4)}"
-        plain = admin.set(drivername="postgresql").render_as_string(hide_password=False)
-        with psycopg.connect(plain, autocommit=True) as conn:
-            conn.execute(f'CREATE DATABASE "{pg_name}"')
-        url = admin.set(database=pg_name).render_as_string(hide_password=False)
+    url, drop = scratch_database(pg_url) if kind == "postgresql" else ("", None)
     try:
         secret = secrets.token_urlsafe(24)
         settings = Settings(
@@ -162,11 +171,8 @@ def _one_database(
         copy_previews(settings, ctx["scan_ids"][0], previews)
         anchor = _anchor(previews, min(seconds, 20.0), users, think_ms)
     finally:
-        if pg_name:
-            import psycopg
-
-            with psycopg.connect(plain, autocommit=True) as conn:
-                conn.execute(f'DROP DATABASE IF EXISTS "{pg_name}" WITH (FORCE)')
+        if drop is not None:
+            drop()
     return _summarise(kind, logs, elapsed, check, anchor)
 
 

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .api_bench import _free_port, _pct, _start, _stop, _wait_http
+from .api_bench import _free_port, _pct, _start, _stop, _wait_http, scratch_database
 from .api_data import GRID, png_bytes, prepare
 from .api_load import ClientLog, _timed, _warm_then_wait, run_clients
 
@@ -215,18 +215,7 @@ def one_database(
     from server.settings import Settings
 
     work = Path(tempfile.mkdtemp(prefix=f"sl-bench-collab-{kind}-"))
-    pg_name = plain = None
-    url = ""
-    if kind == "postgresql":
-        import psycopg
-        from sqlalchemy.engine import make_url
-
-        admin = make_url(pg_url)
-        pg_name = f"sl_bench_{secrets.token_hex(4)}"
-        plain = admin.set(drivername="postgresql").render_as_string(hide_password=False)
-        with psycopg.connect(plain, autocommit=True) as conn:
-            conn.execute(f'CREATE DATABASE "{pg_name}"')
-        url = admin.set(database=pg_name).render_as_string(hide_password=False)
+    url, drop = scratch_database(pg_url) if kind == "postgresql" else ("", None)
     try:
         secret = secrets.token_urlsafe(24)
         settings = Settings(
@@ -258,11 +247,8 @@ def one_database(
             _stop(proc)
         anchor = _anchor(work, first.content, scan_id, opts, users)
     finally:
-        if pg_name and plain:
-            import psycopg
-
-            with psycopg.connect(plain, autocommit=True) as conn:
-                conn.execute(f'DROP DATABASE IF EXISTS "{pg_name}" WITH (FORCE)')
+        if drop is not None:
+            drop()
     save = _stats(logs, "label_save")
     return {
         "database": kind,
