@@ -7,8 +7,9 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Header, Query, Response, UploadFile
+from sqlalchemy.orm import Session
 
-from ..db import LabelSource
+from ..db import LabelSource, Scan
 from ..deps import ScanMember, SessionDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.ids import MAX_ID
@@ -94,6 +95,19 @@ def _edit(tool: str | None, active_seconds: float | None) -> service.Edit | None
     return service.Edit(tool=tool or "unknown", active_seconds=active_seconds or 0.0)
 
 
+def _save_target(
+    session: Session, scan_id: int, if_match: str | None, merge: bool
+) -> tuple[int, Scan, tuple[int, int]]:
+    """The base version a save names, its scan and the grid; a base that cannot be saved on
+    (strict and stale, or ahead of the head) is answered before any PNG is decoded."""
+    base = files.parse_if_match(if_match)
+    scan = scans_service.get_scan(session, scan_id=scan_id)
+    shape = service.require_ready(scan)
+    if not merge or base > scan.head_version:
+        service.check_base(scan, base)
+    return base, scan, shape
+
+
 @router.put("", response_model=LabelVersionRead, responses=SAVE_ERRORS)
 def save_mask(
     scan_id: PathId,
@@ -119,11 +133,7 @@ def save_mask(
     the current head (``merged``: true, ``based_on`` the base, ``parent_version`` the head);
     only pixels both sides changed to different classes are a 409 ``merge_conflict`` — never a
     lost update. A merged version is not the uploaded mask: GET the labels before building on it."""
-    base = files.parse_if_match(if_match)
-    scan = scans_service.get_scan(session, scan_id=scan_id)
-    shape = service.require_ready(scan)
-    if not merge or base > scan.head_version:
-        service.check_base(scan, base)  # a stale base is answered before the PNG is decoded
+    base, scan, shape = _save_target(session, scan_id, if_match, merge)
     schema = scan.project.class_schema
     data = mask.file.read()
     arr, counts = files.decode_mask(data, shape=shape, num_classes=len(schema["classes"]))
@@ -173,11 +183,7 @@ def save_patch(
     """Save a compact change: only the region a stroke touched, written at (row0, col0) over the
     base version named by If-Match. Pixels of the patch equal to the base are no change; the rest
     is saved (and merged onto a newer head) as ``PUT`` would."""
-    base = files.parse_if_match(if_match)
-    scan = scans_service.get_scan(session, scan_id=scan_id)
-    shape = service.require_ready(scan)
-    if not merge or base > scan.head_version:
-        service.check_base(scan, base)
+    base, scan, shape = _save_target(session, scan_id, if_match, merge)
     classes = len(scan.project.class_schema["classes"])
     values = files.decode_patch(patch.file.read(), shape=shape, num_classes=classes, what="patch")
     ver = None

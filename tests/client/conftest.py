@@ -5,16 +5,11 @@ where a test needs one finished (no consumer runs)."""
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-import uvicorn
 from fastapi import FastAPI
 
 from client import Client, RetryPolicy
@@ -29,32 +24,13 @@ from tests.server.conftest import (
     TEST_GRID,
     TEST_STACKS,
     app_settings,
+    live,
     toy_scan,
     unique,
 )
 
 FAST = RetryPolicy(attempts=3, backoff_s=0.05, max_wait_s=5.0)
 """Retries of the tests' clients: quick, so a wrong URL fails in well under a second."""
-
-
-@contextmanager
-def live(app: FastAPI) -> Iterator[str]:
-    """``app`` served by uvicorn in a thread of this process; its base URL."""
-    sock = socket.socket()
-    sock.bind(("127.0.0.1", 0))
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
-        time.sleep(0.02)
-    try:
-        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
-    finally:
-        server.should_exit = True
-        thread.join(10)
-        sock.close()
 
 
 @dataclass

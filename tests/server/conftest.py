@@ -8,13 +8,19 @@ projects and scans, so they share the app without seeing each other's rows.
 from __future__ import annotations
 
 import secrets
+import socket
+import threading
+import time
 import uuid
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+import uvicorn
+from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
 from server.app import create_app
@@ -226,3 +232,23 @@ def ingested(client: TestClient, curator: Account, path: Path) -> dict[str, obje
     detail = client.get(f"/api/v1/scans/{scan['id']}", headers=curator.headers).json()
     assert detail["status"] == "ready", detail["error"]
     return dict(detail)
+
+
+@contextmanager
+def live(app: FastAPI) -> Iterator[str]:
+    """``app`` served by uvicorn in a thread of this process; its base URL."""
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
+        time.sleep(0.02)
+    try:
+        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        sock.close()

@@ -5,7 +5,6 @@ lock waits for it, or answers 503 with Retry-After once the busy timeout passes 
 from __future__ import annotations
 
 import json
-import socket
 import sqlite3
 import threading
 import time
@@ -14,12 +13,10 @@ import urllib.parse
 import urllib.request
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from email.message import Message
 from pathlib import Path
 
 import pytest
-import uvicorn
 from fastapi import FastAPI
 
 from server.app import create_app
@@ -27,29 +24,9 @@ from server.db import Role
 from server.services import users as users_service
 from server.settings import Settings
 
-from .conftest import app_settings, fresh_database, unique
+from .conftest import app_settings, fresh_database, live, unique
 
 LOGINS = 40
-
-
-@contextmanager
-def live(app: FastAPI) -> Iterator[str]:
-    """``app`` served by uvicorn in a thread of this process; its base URL."""
-    sock = socket.socket()
-    sock.bind(("127.0.0.1", 0))
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
-        time.sleep(0.02)
-    try:
-        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
-    finally:
-        server.should_exit = True
-        thread.join(10)
-        sock.close()
 
 
 def login(url: str, name: str, password: str) -> tuple[int, Message, dict[str, object]]:
