@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import re
 import struct
+import zlib
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
@@ -38,12 +39,32 @@ def parse_if_match(value: str | None) -> int:
 
 
 def encode_png(image: np.ndarray) -> bytes:
-    """A single-channel uint8 image as PNG (fast compression: masks are mostly flat)."""
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8), mode="L").save(
-        buf, format="PNG", compress_level=1
-    )
-    return buf.getvalue()
+    """A single-channel uint8 image as an 8-bit grey PNG, written here rather than by Pillow.
+
+    Every save stores its whole mask, so this is on the save path: each row takes PNG's "Up"
+    filter (the difference to the row above: zero wherever a mask region goes on) and zlib's
+    run-length strategy, about a third of Pillow's adaptive filtering at compress level 1 on a
+    540 × 1440 mask, and smaller.
+
+    Args:
+        image: (H, W) uint8 (or bool) values.
+    """
+    img = np.ascontiguousarray(image, dtype=np.uint8)
+    if img.ndim != 2 or img.size == 0:
+        raise ValueError(f"encode_png takes a non-empty (H, W) image, got shape {img.shape}")
+    h, w = img.shape
+    rows = np.empty((h, w + 1), dtype=np.uint8)
+    rows[:, 0] = 2  # filter type Up (the first row's "above" is zeros)
+    rows[0, 1:] = img[0]
+    np.subtract(img[1:], img[:-1], out=rows[1:, 1:])
+    z = zlib.compressobj(1, zlib.DEFLATED, 15, 9, zlib.Z_RLE)
+    data = z.compress(rows.data) + z.flush()
+    header = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)  # 8-bit greyscale, no interlace
+    return _PNG_SIGNATURE + _chunk(b"IHDR", header) + _chunk(b"IDAT", data) + _chunk(b"IEND", b"")
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
 
 
 def _open_png(

@@ -40,8 +40,9 @@ def three_way(
     scan_id: int,
     base_version: int,
     head_version: int,
-) -> tuple[np.ndarray, int]:
-    """The head with the pixels ``ours`` changed against ``base``, and how many it changed.
+) -> tuple[np.ndarray, np.ndarray]:
+    """The head with the pixels ``ours`` changed against ``base``, and the flat indices of those
+    pixels ((n,) int64 into the raveled grid).
 
     Args:
         base, ours, head: (H, W) uint8 class ids (255 = unlabelled): the version the save started
@@ -71,7 +72,7 @@ def three_way(
         )
     merged = head.copy()
     merged.ravel()[mine] = at_ours
-    return merged, int(mine.size)
+    return merged, mine
 
 
 def merge_verified(base: np.ndarray, ours: np.ndarray, head: np.ndarray) -> np.ndarray:

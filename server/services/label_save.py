@@ -157,16 +157,17 @@ def _attempt(
 ) -> LabelVersion | None:
     """One try of ``save_version`` onto ``head_version``: merged if it is past the base."""
     head_row = base_row
-    out, out_verified, changed = mask, verified, None
+    out, out_verified = mask, verified
     if head_version == base_version:
-        if edit is not None:
-            changed = int(np.count_nonzero(mask_of(storage, session, scan, base_row) != mask))
+        prev = mask_of(storage, session, scan, base_row)
+        changed_at = np.flatnonzero(prev.ravel() != mask.ravel())
     else:
         head_row = get_version(session, scan_id=scan.id, version=head_version)
-        out, changed = label_merge.three_way(
+        prev = recent_masks.get(storage, head_row)
+        out, changed_at = label_merge.three_way(
             mask_of(storage, session, scan, base_row),
             mask,
-            recent_masks.get(storage, head_row),
+            prev,
             scan_id=scan.id,
             base_version=base_version,
             head_version=head_version,
@@ -188,8 +189,8 @@ def _attempt(
         verified=out_verified,
         valid=valid,
         fields=fields,
-        edit=edit if changed is not None else None,
-        changed=changed or 0,
+        edit=edit,
+        changed=(prev, changed_at),
         mask_png=mask_png,
         counts=counts,
         locked=locked,
@@ -208,7 +209,7 @@ def _append(
     valid: np.ndarray,
     fields: dict[str, object],
     edit: Edit | None,
-    changed: int,
+    changed: tuple[np.ndarray, np.ndarray],
     mask_png: bytes | None,
     counts: list[int] | None,
     locked: bool,
@@ -217,9 +218,11 @@ def _append(
     (``locked``: the write transaction holding the head is open already).
 
     ``mask``, ``verified``: the final (H, W) content; ``valid``: (H, W) bool pixels with a point.
+    ``changed``: the (H, W) mask of the version it follows and the flat indices of the pixels
+    this save changed (``mask`` equals it elsewhere).
     """
     n_valid = max(int(np.count_nonzero(valid)), 1)
-    labelled = int(np.count_nonzero(valid & (mask != UNLABELLED)))
+    counts, labelled = _tallies(head_row, changed, mask, valid, counts)
     mask_bytes = mask_png if mask_png is not None else encode_png(mask)
     verified_bytes, verified_sha = None, None
     if verified is None:  # unchanged: the head's mask and count
@@ -228,7 +231,6 @@ def _append(
     else:
         verified_bytes = encode_png(verified.astype(np.uint8))
         n_verified = int(np.count_nonzero(valid & verified))
-    counts = class_counts(mask) if counts is None else counts
     # The files are written and fsynced before the transaction and renamed into place only by a
     # save that won the conditional UPDATE (a lost race stores nothing): the head's row lock, or
     # SQLite's write lock, is held for the rename, not the disk flush.
@@ -251,7 +253,7 @@ def _append(
                 **fields,
             },
             edit=edit,
-            changed=changed,
+            changed=int(changed[1].size),
             locked=locked,
         )
     finally:
@@ -260,6 +262,34 @@ def _append(
     if row is not None:
         recent_masks.put(row.mask_sha256, mask)
     return row
+
+
+def _tallies(
+    head_row: LabelVersion | None,
+    changed: tuple[np.ndarray, np.ndarray],
+    mask: np.ndarray,
+    valid: np.ndarray,
+    counts: list[int] | None,
+) -> tuple[list[int], int]:
+    """(256-bin class histogram, labelled pixels with a point) of ``mask``: the head row's
+    tallies moved by the changed pixels alone (a stroke touches a few hundred of 777,600), or
+    counted over the whole mask where there is no head row to start from."""
+    if head_row is None or counts is not None:
+        full = class_counts(mask) if counts is None else counts
+        return full, int(np.count_nonzero(valid & (mask != UNLABELLED)))
+    prev, at = changed
+    before, after = prev.ravel()[at], mask.ravel()[at]
+    moved = np.bincount(after, minlength=256) - np.bincount(before, minlength=256)
+    tally = [0] * 256
+    for key, n in head_row.class_counts.items():
+        tally[int(key)] = int(n)
+    on_point = valid.ravel()[at]
+    labelled = (
+        head_row.labelled_pixels
+        + int(np.count_nonzero(on_point & (after != UNLABELLED)))
+        - int(np.count_nonzero(on_point & (before != UNLABELLED)))
+    )
+    return [n + int(d) for n, d in zip(tally, moved, strict=True)], labelled
 
 
 def _insert(

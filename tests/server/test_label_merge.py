@@ -11,7 +11,10 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
+from server.db.session import Database
+from server.services import artefacts as artefacts_service
 from server.services.label_merge import MergeConflict, apply_patch, three_way
+from server.storage import Storage
 
 from .conftest import Account, ingested
 
@@ -90,7 +93,7 @@ def test_three_way_keeps_both_sides_and_names_real_conflicts() -> None:
     head[4:6, 6:8] = 2
     ours[3, 3] = head[3, 3] = 4  # the same change on both sides: no conflict
     merged, changed = three_way(base, ours, head, scan_id=1, base_version=1, head_version=2)
-    assert changed == 5
+    assert changed.size == 5
     assert (merged[0:2, 0:2] == 1).all() and (merged[4:6, 6:8] == 2).all() and merged[3, 3] == 4
     assert np.count_nonzero(merged != 255) == 9
     ours[5, 6:8] = 3  # both changed these two pixels, to different classes
@@ -264,3 +267,38 @@ def test_history_names_author_tool_and_pixels_changed(
         "brush",
         20,
     )
+
+
+def test_every_version_keeps_exact_tallies_over_fresh_merged_and_whole_saves(
+    client: TestClient, annotator: Account, curator: Account, database: Database, scan_id: int
+) -> None:
+    """The counts a save stores are moved by its changed pixels only; after a mix of whole
+    masks, patches on the head and patches merged onto a newer head, every version's class
+    histogram and labelled-pixel count equal a recount of its stored mask."""
+    rng = np.random.default_rng(7)
+    mask, head = current(client, annotator, scan_id)
+    start, shape = head, mask.shape
+    for step in range(12):
+        h, w = int(rng.integers(2, 9)), int(rng.integers(2, 30))
+        r, c = int(rng.integers(0, shape[0] - h)), int(rng.integers(0, shape[1]))
+        values = rng.choice(np.array([1, 2, 255], np.uint8), size=(h, w))
+        if step % 4 == 0:
+            whole = current(client, curator, scan_id)[0].copy()
+            whole[r : r + h, :w] = values
+            got = put(client, curator, scan_id, head, whole)
+        else:  # every other patch is on a stale base: merged onto the head
+            base = head - 1 if step % 2 and head - 1 > start else head
+            got = patch(client, annotator, scan_id, base, values, r, c)
+        assert got.status_code == 200, got.text  # type: ignore[attr-defined]
+        head = int(got.json()["version"])  # type: ignore[attr-defined]
+    storage: Storage = client.app.state.storage  # type: ignore[attr-defined]
+    with database.session_factory() as session:
+        blobs = artefacts_service.scan_blobs(session, scan_id=scan_id)
+        valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
+    url = f"/api/v1/scans/{scan_id}/labels/versions"
+    for v in range(start + 1, head + 1):
+        row = client.get(f"{url}/{v}", headers=annotator.headers).json()
+        stored = read_png(client.get(f"{url}/{v}/mask.png", headers=annotator.headers).content)
+        ids, n = np.unique(stored, return_counts=True)
+        assert row["class_counts"] == {str(i): int(k) for i, k in zip(ids, n, strict=True)}
+        assert row["labelled_pixels"] == int(np.count_nonzero(valid & (stored != 255)))
