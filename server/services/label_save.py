@@ -10,6 +10,7 @@ with 409 and the current version instead.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +38,7 @@ class Edit:
     active_seconds: float
 
 
-_MERGE_ATTEMPTS = 3  # the first unlocked; the next ones hold the head's lock, so they win
+_MERGE_ATTEMPTS = 3  # the last holds the head's lock, so it wins
 
 
 def save_version(
@@ -79,52 +80,82 @@ def save_version(
     base_row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
     blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
     valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
-    head_version = scan.head_version
-    for attempt in range(_MERGE_ATTEMPTS):
-        # The first attempt prepares outside any lock and wins only if the head did not move
-        # meanwhile; a retry takes the head's lock first (SQLite: BEGIN IMMEDIATE, PostgreSQL:
-        # the scan row FOR UPDATE) and merges under it, so busy scans do not spin.
-        locked = merge and attempt > 0
-        if locked:
-            head_version = _lock_head(session, scan.id)
-        try:
-            row = _attempt(
-                session,
-                storage,
-                scan=scan,
-                shape=shape,
-                valid=valid,
-                base_row=base_row,
-                base_version=base_version,
-                head_version=head_version,
-                mask=mask,
-                verified=verified,
-                edit=edit,
-                mask_png=mask_png if attempt == 0 else None,
-                counts=counts if attempt == 0 else None,
-                locked=locked,
-                fields={
-                    "author_id": author_id,
-                    "source": source,
-                    "reverted_from": reverted_from,
-                    "model_version_id": model_version_id,
-                    "message": message,
-                },
-            )
-        except BaseException:
+    base_mask = mask_of(storage, session, scan, base_row)
+    # Everything above depends on the base alone; the head is read only now, so the window in
+    # which another save can overtake this one is the merge, the encoding and the write.
+    with _turn(scan.id):
+        head_version = _read_head(session, scan.id)
+        if not merge and head_version != base_version:
+            _stale(scan.id, head_version)
+        for attempt in range(_MERGE_ATTEMPTS):
+            # The first attempts prepare outside any lock and win only if the head did not move
+            # meanwhile; the last takes the head's lock first (SQLite: BEGIN IMMEDIATE, PostgreSQL:
+            # the scan row FOR UPDATE) and merges under it, so busy scans do not spin.
+            locked = merge and attempt == _MERGE_ATTEMPTS - 1
             if locked:
-                session.rollback()
-            raise
-        if row is not None:
-            return row
-        current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
-        if current is None:
-            raise NotFound(f"scan {scan.id} does not exist")
-        if not merge:
-            _stale(scan.id, current)
-        head_version = current
-    _stale(scan.id, head_version)
-    raise AssertionError  # unreachable: _stale raises
+                head_version = _lock_head(session, scan.id)
+            try:
+                row = _attempt(
+                    session,
+                    storage,
+                    scan=scan,
+                    shape=shape,
+                    valid=valid,
+                    base_row=base_row,
+                    base_mask=base_mask,
+                    base_version=base_version,
+                    head_version=head_version,
+                    mask=mask,
+                    verified=verified,
+                    edit=edit,
+                    mask_png=mask_png if attempt == 0 else None,
+                    counts=counts if attempt == 0 else None,
+                    locked=locked,
+                    fields={
+                        "author_id": author_id,
+                        "source": source,
+                        "reverted_from": reverted_from,
+                        "model_version_id": model_version_id,
+                        "message": message,
+                    },
+                )
+            except BaseException:
+                if locked:
+                    session.rollback()
+                raise
+            if row is not None:
+                return row
+            current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
+            if current is None:
+                raise NotFound(f"scan {scan.id} does not exist")
+            if not merge:
+                _stale(scan.id, current)
+            head_version = current
+        _stale(scan.id, head_version)
+        raise AssertionError  # unreachable: _stale raises
+
+
+_turns: dict[int, threading.Lock] = {}
+_turns_guard = threading.Lock()
+
+
+def _turn(scan_id: int) -> threading.Lock:
+    """This process's lock of a scan's saves. Its threads take turns from reading the head to
+    the commit, so they never overtake each other and redo a merge; only saves in other
+    processes can, and the conditional UPDATE settles those."""
+    with _turns_guard:
+        return _turns.setdefault(scan_id, threading.Lock())
+
+
+def _read_head(session: Session, scan_id: int) -> int:
+    """The scan's head version as committed now: a read transaction still open would show
+    SQLite's snapshot from its start, so it is ended first (it holds no writes)."""
+    if session.in_transaction():
+        session.commit()
+    head = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan_id))
+    if head is None:
+        raise NotFound(f"scan {scan_id} does not exist")
+    return int(head)
 
 
 def _lock_head(session: Session, scan_id: int) -> int:
@@ -145,6 +176,7 @@ def _attempt(
     shape: tuple[int, int],
     valid: np.ndarray,
     base_row: LabelVersion | None,
+    base_mask: np.ndarray,
     base_version: int,
     head_version: int,
     mask: np.ndarray,
@@ -159,13 +191,13 @@ def _attempt(
     head_row = base_row
     out, out_verified = mask, verified
     if head_version == base_version:
-        prev = mask_of(storage, session, scan, base_row)
+        prev = base_mask
         changed_at = np.flatnonzero(prev.ravel() != mask.ravel())
     else:
         head_row = get_version(session, scan_id=scan.id, version=head_version)
         prev = recent_masks.get(storage, head_row)
         out, changed_at = label_merge.three_way(
-            mask_of(storage, session, scan, base_row),
+            base_mask,
             mask,
             prev,
             scan_id=scan.id,
