@@ -4,7 +4,10 @@ empty mask of a scan before its first save."""
 
 from __future__ import annotations
 
+import logging
+import struct
 import threading
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -20,6 +23,8 @@ from ..errors import Conflict, NotFound
 from ..storage import Storage
 from . import artefacts as artefacts_service
 from . import projects as projects_service
+
+log = logging.getLogger(__name__)
 
 
 def get_version(session: Session, *, scan_id: int, version: int) -> LabelVersion:
@@ -108,7 +113,11 @@ def load_mask(storage: Storage, row: LabelVersion) -> np.ndarray:
 
 class _RecentMasks:
     """Decoded masks of recent versions by blob SHA-256 (read-only; blobs never change), so a
-    save compares against its base version without decoding its PNG again."""
+    save compares against its base version without decoding its PNG again.
+
+    Across processes (uvicorn workers) the newest save of each scan is also left undecoded in
+    the storage cache (``share``): the next save there, often in the other process, merges onto
+    that head and reads it back in a tenth of a PNG decode."""
 
     def __init__(self, size: int) -> None:
         self._size = size
@@ -121,9 +130,22 @@ class _RecentMasks:
             if mask is not None:
                 self._items.move_to_end(row.mask_sha256)
                 return mask
-        mask = load_mask(storage, row)
+        mask = _shared(storage, row)
+        if mask is None:
+            mask = load_mask(storage, row)
         self.put(row.mask_sha256, mask)
         return mask
+
+    def share(self, storage: Storage, row: LabelVersion, mask: np.ndarray) -> None:
+        """Keep ``mask`` (the (H, W) uint8 content of ``row``, just saved) and leave it as its
+        scan's shared head: its blob's SHA-256, a CRC-32 of the bytes, the shape, the bytes."""
+        self.put(row.mask_sha256, mask)
+        data = np.ascontiguousarray(mask, dtype=np.uint8).tobytes()
+        head = row.mask_sha256.encode() + struct.pack(">III", zlib.crc32(data), *mask.shape)
+        try:
+            storage.put_cache(_shared_key(row.scan_id), head + data)
+        except OSError:  # the save is committed; without the file others decode the PNG
+            log.warning("could not share the head mask of scan %s", row.scan_id, exc_info=True)
 
     def put(self, sha256: str, mask: np.ndarray) -> None:
         mask = mask.copy()
@@ -133,6 +155,27 @@ class _RecentMasks:
             self._items.move_to_end(sha256)
             while len(self._items) > self._size:
                 self._items.popitem(last=False)
+
+
+def _shared_key(scan_id: int) -> str:
+    return f"head-mask-{scan_id}.raw"
+
+
+def _shared(storage: Storage, row: LabelVersion) -> np.ndarray | None:
+    """``row``'s mask from its scan's shared head if that is still this version and intact (a
+    cache file is written without fsync), else None."""
+    try:
+        blob = storage.cache_path(_shared_key(row.scan_id)).read_bytes()
+    except OSError:
+        return None
+    sha, rest = blob[:64], blob[64:]
+    if sha != row.mask_sha256.encode() or len(rest) < 12:
+        return None
+    crc, h, w = struct.unpack(">III", rest[:12])
+    data = rest[12:]
+    if len(data) != h * w or zlib.crc32(data) != crc:
+        return None
+    return np.frombuffer(data, dtype=np.uint8).reshape(h, w)
 
 
 recent_masks = _RecentMasks(32)  # 32 × 540 × 1440 bytes ≈ 25 MB per process

@@ -292,7 +292,7 @@ def _append(
         for w in writers:
             w.discard()
     if row is not None:
-        recent_masks.put(row.mask_sha256, mask)
+        recent_masks.share(storage, row, mask)
     return row
 
 

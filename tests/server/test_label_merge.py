@@ -302,3 +302,30 @@ def test_every_version_keeps_exact_tallies_over_fresh_merged_and_whole_saves(
         ids, n = np.unique(stored, return_counts=True)
         assert row["class_counts"] == {str(i): int(k) for i, k in zip(ids, n, strict=True)}
         assert row["labelled_pixels"] == int(np.count_nonzero(valid & (stored != 255)))
+
+
+def test_the_shared_head_mask_is_used_only_while_it_is_intact(
+    client: TestClient, annotator: Account, database: Database, scan_id: int
+) -> None:
+    """A save leaves its mask undecoded for the other server processes; another process (a
+    fresh cache here) reads it back only if it is still that version and its bytes check out,
+    else it decodes the PNG."""
+    from server.services import label_history
+
+    mask, base = current(client, annotator, scan_id)
+    changed = mask.copy()
+    changed[1:3, 1:4] = 2 if mask[1, 1] != 2 else 1
+    got = put(client, annotator, scan_id, base, changed)
+    assert got.status_code == 200  # type: ignore[attr-defined]
+    storage: Storage = client.app.state.storage  # type: ignore[attr-defined]
+    with database.session_factory() as session:
+        row = label_history.get_version(session, scan_id=scan_id, version=base + 1)
+    shared = storage.cache_path(f"head-mask-{scan_id}.raw")
+    other = label_history._RecentMasks(4)  # another process: nothing decoded yet
+    assert (label_history._shared(storage, row) == changed).all()
+    assert (other.get(storage, row) == changed).all()
+    blob = bytearray(shared.read_bytes())
+    blob[-1] ^= 0xFF  # a torn or stale file: the CRC no longer matches
+    shared.write_bytes(bytes(blob))
+    assert label_history._shared(storage, row) is None
+    assert (label_history._RecentMasks(4).get(storage, row) == changed).all()  # from the PNG
