@@ -38,7 +38,7 @@ class Edit:
     active_seconds: float
 
 
-_MERGE_ATTEMPTS = 3  # the last holds the head's lock, so it wins
+_MERGE_ATTEMPTS = 3  # from the second on, the head's lock is held: those win
 
 
 def save_version(
@@ -87,11 +87,15 @@ def save_version(
         head_version = _read_head(session, scan.id)
         if not merge and head_version != base_version:
             _stale(scan.id, head_version)
+        # On SQLite the first attempt prepares outside any lock (its write lock is the whole
+        # database's) and wins only if the head did not move meanwhile; a retry takes the lock
+        # (BEGIN IMMEDIATE) and merges under it, so busy scans do not spin. On PostgreSQL the
+        # lock is the scan row's alone (FOR UPDATE), so a merging save takes it at once: with
+        # several server processes on one busy scan, optimistic tries there waste their merge
+        # and encoding on every collision and tip the CPU into a queue.
+        lock_first = merge and session.get_bind().dialect.name != "sqlite"
         for attempt in range(_MERGE_ATTEMPTS):
-            # The first attempts prepare outside any lock and win only if the head did not move
-            # meanwhile; the last takes the head's lock first (SQLite: BEGIN IMMEDIATE, PostgreSQL:
-            # the scan row FOR UPDATE) and merges under it, so busy scans do not spin.
-            locked = merge and attempt == _MERGE_ATTEMPTS - 1
+            locked = merge and (attempt > 0 or lock_first)
             if locked:
                 head_version = _lock_head(session, scan.id)
             try:
