@@ -83,17 +83,17 @@ def save_version(
     base_mask = mask_of(storage, session, scan, base_row)
     # Everything above depends on the base alone; the head is read only now, so the window in
     # which another save can overtake this one is the merge, the encoding and the write.
+    # On SQLite the first attempt prepares outside any lock (its write lock is the whole
+    # database's) and wins only if the head did not move meanwhile; a retry takes the lock
+    # (BEGIN IMMEDIATE) and merges under it, so busy scans do not spin. On PostgreSQL the lock
+    # is the scan row's alone (FOR UPDATE), so a merging save takes it at once: with several
+    # server processes on one busy scan, optimistic tries there waste their merge and encoding
+    # on every collision and tip the CPU into a queue.
+    lock_first = merge and session.get_bind().dialect.name != "sqlite"
     with _turn(scan.id):
-        head_version = _read_head(session, scan.id)
+        head_version = scan.head_version if lock_first else _read_head(session, scan.id)
         if not merge and head_version != base_version:
             _stale(scan.id, head_version)
-        # On SQLite the first attempt prepares outside any lock (its write lock is the whole
-        # database's) and wins only if the head did not move meanwhile; a retry takes the lock
-        # (BEGIN IMMEDIATE) and merges under it, so busy scans do not spin. On PostgreSQL the
-        # lock is the scan row's alone (FOR UPDATE), so a merging save takes it at once: with
-        # several server processes on one busy scan, optimistic tries there waste their merge
-        # and encoding on every collision and tip the CPU into a queue.
-        lock_first = merge and session.get_bind().dialect.name != "sqlite"
         for attempt in range(_MERGE_ATTEMPTS):
             locked = merge and (attempt > 0 or lock_first)
             if locked:
