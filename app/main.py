@@ -15,7 +15,7 @@ from typing import Any, NoReturn
 
 from client import cli as client_cli
 from experiments.cli import bench as product_bench
-from experiments.cli import frontend_bench, pose_bench, stage1_bench, upload_bench
+from experiments.cli import frontend_bench, ingest_bench, pose_bench, stage1_bench, upload_bench
 from experiments.cli import simulate as simulate_cli
 from models import cli as models_cli
 from server import cli as server_cli
@@ -50,6 +50,7 @@ BENCHMARKS: tuple[Register, ...] = (
     stage1_bench.register_bench,
     stage1_bench.register_project_bench,
     upload_bench.register_bench,
+    ingest_bench.register_bench,
 )
 
 
