@@ -55,6 +55,7 @@ RUN pip install --no-deps --no-build-isolation --no-cache-dir --disable-pip-vers
 # and every container starts warm. A machine with another CPU compiles once into its container.
 RUN spherelabel synth --out /tmp/warm --step 2 --seed 1 --format ply >/dev/null \
     && spherelabel project /tmp/warm/*.ply --out /tmp/warm/projected >/dev/null \
+    && python -c "from spherelabel.vote import warm_up; warm_up()" \
     && rm -rf /tmp/warm
 VOLUME /data
 EXPOSE 8000 8080

@@ -42,12 +42,14 @@ if command -v npm >/dev/null; then
   fi
 fi
 
-# numba compiles Stage 1's kernels on first use (about a minute on 2 cores): once here, into the
-# package's __pycache__ (kept across restarts), so a user's first `spherelabel project` runs warm.
+# numba compiles Stage 1's and the kNN vote's kernels on first use (about a minute on 2 cores):
+# once here, into the package's __pycache__ (kept across restarts), so a user's first
+# `spherelabel project` (and back-projection, refine) runs warm.
 if ! .venv/bin/python -m spherelabel.kernel_cache; then
   echo "setup: compiling the feature kernels (once, about a minute)"
   warm=$(mktemp -d)
   trap 'rm -rf "$warm"' EXIT
   .venv/bin/spherelabel synth --out "$warm" --step 2 --seed 1 --format ply >/dev/null
   .venv/bin/spherelabel project "$warm"/*.ply --out "$warm/projected" >/dev/null
+  .venv/bin/python -c "from spherelabel.vote import warm_up; warm_up()"
 fi

@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from .errors import LabelError
 from .projection import Projection
 from .scan import UNLABELLED
+from .vote import majority_of_hits, morton_keys
 
 # How a point got its label (``BackProjection.how``).
 HOW_WINNER = 0
@@ -100,7 +101,7 @@ class BackProjection:
         return {name: int(np.count_nonzero(self.how == code)) for code, name in names.items()}
 
 
-_CHUNK = 131_072  # query points per kd-tree call: bounds the (chunk, k) index/label arrays
+_CHUNK = 131_072  # query points per kd-tree call: bounds its (chunk, k) index/distance arrays
 
 
 def spatial_order(xyz: np.ndarray, bits: int = 10) -> np.ndarray:
@@ -114,12 +115,7 @@ def spatial_order(xyz: np.ndarray, bits: int = 10) -> np.ndarray:
     lo = np.nanmin(xyz, axis=0)
     span = np.maximum(np.nanmax(xyz, axis=0) - lo, 1e-9)
     cells = np.nan_to_num((xyz - lo) / span * ((1 << bits) - 1)).astype(np.uint64)
-    key = np.zeros(len(xyz), dtype=np.uint64)
-    for b in range(bits):  # interleave bit b of x, y, z
-        for axis in range(3):
-            bit = (cells[:, axis] >> np.uint64(b)) & np.uint64(1)
-            key |= bit << np.uint64(3 * b + axis)
-    return np.argsort(key, kind="stable")
+    return np.argsort(morton_keys(cells, bits), kind="stable")
 
 
 def neighbour_vote(
@@ -131,12 +127,13 @@ def neighbour_vote(
     max_dist: float = np.inf,
     query_donor: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Majority label among the ``k`` nearest donors of each query point (pykdtree, vectorised).
+    """Majority label among the ``k`` nearest donors of each query point (pykdtree + a kernel).
 
     Args:
         donor_xyz: (D, 3) float32 labelled points.
         donor_labels: (D,) uint8 their labels; 255 entries never vote.
-        query_xyz: (M, 3) float32 points to vote for.
+        query_xyz: (M, 3) float32 points to vote for; passing ``donor_xyz`` itself (the same
+            object) reuses the donors' spatial order and sorted copy for the queries.
         k: neighbours per query.
         max_dist: donors farther than this (m) do not vote.
         query_donor: (M,) int64 donor index of each query point, -1 if it is not a donor; when
@@ -157,37 +154,33 @@ def neighbour_vote(
     if m == 0 or n_donors == 0:
         return label, share, votes
     order = spatial_order(donor_xyz)
-    tree = KDTree(np.ascontiguousarray(donor_xyz[order], dtype=np.float32))
+    tree_xyz = np.ascontiguousarray(donor_xyz[order], dtype=np.float32)
+    tree = KDTree(tree_xyz)
     # labels by tree index; index n_donors (pykdtree's "no neighbour") maps to 255
     tree_labels = np.append(np.asarray(donor_labels, dtype=np.uint8)[order], np.uint8(255))
     tree_of_donor = np.empty(n_donors, dtype=np.int64)
     tree_of_donor[order] = np.arange(n_donors)
-    classes = np.unique(tree_labels[:-1])
-    classes = classes[classes != 255]
     k_query = min(k + (query_donor is not None), n_donors)
     bound = None if not np.isfinite(max_dist) else float(max_dist)
-    q_order = spatial_order(query_xyz)
+    same = query_xyz is donor_xyz
+    q_order = order if same else spatial_order(query_xyz)
+    q_xyz = tree_xyz if same else np.ascontiguousarray(query_xyz[q_order], dtype=np.float32)
+    if query_donor is None:
+        self_tree = np.full(m, -1, dtype=np.int64)
+    else:
+        own = np.asarray(query_donor, dtype=np.int64)[q_order]
+        self_tree = np.where(own >= 0, tree_of_donor[np.maximum(own, 0)], -1)
+    drop_last = k_query > k  # rows whose own point was not among the hits drop their farthest
     for start in range(0, m, _CHUNK):
-        sel = q_order[start : start + _CHUNK]
-        pts = np.ascontiguousarray(query_xyz[sel], dtype=np.float32)
-        _, idx = tree.query(pts, k=k_query, distance_upper_bound=bound)
-        idx = idx.reshape(len(sel), k_query).astype(np.int64)
-        nl = tree_labels[idx]
-        if query_donor is not None:
-            own = query_donor[sel]
-            self_tree = np.where(own >= 0, tree_of_donor[np.maximum(own, 0)], -1)
-            is_self = idx == self_tree[:, None]
-            nl[is_self] = 255
-            if k_query > k:  # rows whose own point was not among the hits drop their farthest
-                nl[~is_self.any(axis=1), -1] = 255
-        best = np.zeros(len(sel), dtype=np.int32)
-        best_label = np.full(len(sel), 255, dtype=np.uint8)
-        for c in classes:  # a loop over classes (a handful), not points
-            count = np.count_nonzero(nl == c, axis=1).astype(np.int32)
-            better = count > best
-            best[better] = count[better]
-            best_label[better] = c
-        cast = np.count_nonzero(nl != 255, axis=1).astype(np.int32)
+        stop = min(start + _CHUNK, m)
+        # squared distances: no square root of distances that are not used (same bound)
+        _, idx = tree.query(
+            q_xyz[start:stop], k=k_query, distance_upper_bound=bound, sqr_dists=True
+        )
+        best_label, best, cast = majority_of_hits(
+            idx.reshape(stop - start, k_query), tree_labels, self_tree[start:stop], drop_last
+        )
+        sel = q_order[start:stop]
         label[sel] = best_label
         votes[sel] = cast
         share[sel] = np.where(cast > 0, best / np.maximum(cast, 1), 0.0)

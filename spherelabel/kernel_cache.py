@@ -26,6 +26,7 @@ KERNEL_MODULES = (
     "scanner_pose",
     "search",
     "tiles",
+    "vote",
 )
 """Every module of the package with ``@nb.njit(cache=True)`` kernels (a test keeps it complete)."""
 STAMP = "numba-sources.sha256"
@@ -69,18 +70,20 @@ def ensure_fresh() -> bool:
 
 
 STAGE1_MODULES = ("covariance", "neighbours", "pixel_kernels", "projection", "search")
-"""Kernel modules a plain ``spherelabel project`` compiles (setup warms these)."""
+"""Kernel modules a plain ``spherelabel project`` compiles."""
+WARM_MODULES = (*STAGE1_MODULES, "vote")
+"""Kernel modules setup compiles: Stage 1's and the kNN vote's (``vote.warm_up``)."""
 
 
 def is_warm(package: Path = PACKAGE) -> bool:
-    """True when the cache holds kernels of every Stage 1 module, compiled from these sources."""
+    """True when the cache holds kernels of every module setup warms, from these sources."""
     folder = package / "__pycache__"
     try:
         if (folder / STAMP).read_text() != sources_digest(package):
             return False
     except OSError:
         return False
-    return all(any(folder.glob(f"{name}.*.nbi")) for name in STAGE1_MODULES)
+    return all(any(folder.glob(f"{name}.*.nbi")) for name in WARM_MODULES)
 
 
 if __name__ == "__main__":  # `python -m spherelabel.kernel_cache`: exit 0 when warm (setup asks)

@@ -19,7 +19,8 @@ on the full cloud.
 
 Then the refined labels are re-projected to a 2D mask (each pixel: its winner's label) with a diff
 mask against the mask before refinement, and class histograms before/after (paper Fig. S3 d).
-Everything is vectorised over points (kd-tree queries in chunks, one loop over classes).
+Everything is vectorised over points (kd-tree queries in chunks; the vote counts in a numba kernel,
+spherelabel.vote).
 """
 
 from __future__ import annotations
@@ -130,12 +131,19 @@ def knn_vote(
     """
     labelled = np.flatnonzero(labels != UNLABELLED)
     n = len(labels)
-    majority = np.full(n, UNLABELLED, dtype=np.uint8)
-    share = np.zeros(n, dtype=np.float32)
     query_donor = np.arange(len(labelled), dtype=np.int64)
-    majority[labelled], share[labelled], _ = neighbour_vote(
-        xyz[labelled], labels[labelled], xyz[labelled], k=params.knn_k, query_donor=query_donor
-    )
+    if len(labelled) == n:  # every point votes: no gathers, no scatters
+        points = np.asarray(xyz)
+        majority, share, _ = neighbour_vote(
+            points, labels, points, k=params.knn_k, query_donor=query_donor
+        )
+    else:
+        majority = np.full(n, UNLABELLED, dtype=np.uint8)
+        share = np.zeros(n, dtype=np.float32)
+        points = xyz[labelled]
+        majority[labelled], share[labelled], _ = neighbour_vote(
+            points, labels[labelled], points, k=params.knn_k, query_donor=query_donor
+        )
     voted = labels.copy()
     flip = (majority != UNLABELLED) & (share >= params.vote_threshold)
     voted[flip] = majority[flip]

@@ -2,9 +2,11 @@
 
 Measured in one run on the same points:
 - the paper's back-projection (every point of a pixel gets the pixel's label) vs the
-  occlusion-aware one; plain pykdtree k = 10 query + numpy vote (the team's anchor) vs our kNN
-  vote (k = 50, Morton-sorted, chunked); Stage 1's per-point features (computed once here, as
-  ``spherelabel project`` / ingest do, and reused: not part of the Stage 3 total); the forest's
+  occlusion-aware one; the anchor, a plain pykdtree k-query + numpy one-hot vote, vs our kNN
+  vote at the same k (RefineParams.knn_k), on the same labels, timed in turns (the median of
+  ``VOTE_REPEATS`` each, alternating which goes first); Stage 1's per-point features (computed
+  once here, as ``spherelabel project`` / ingest do, and reused: not part of the Stage 3 total);
+  the forest's
   feature table (Stage 1's columns + the coarse scale on voxel centroids); Random-Forest
   training/prediction, and the forest's accuracy without the coarse scale (its gain);
 - per-point accuracy against the synthetic ground truth at each step, starting from the
@@ -28,7 +30,7 @@ from spherelabel.backproject import back_project, back_project_naive
 from spherelabel.features import FeatureParams, compute_features
 from spherelabel.maps import label_mask
 from spherelabel.projection import GridParams, project
-from spherelabel.refine import RefineParams, point_features, refine, rf_relabel
+from spherelabel.refine import RefineParams, knn_vote, point_features, refine, rf_relabel
 from spherelabel.scan import UNLABELLED
 
 from .report import markdown_table, write_results
@@ -67,14 +69,39 @@ def _peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+VOTE_REPEATS = 3
+"""Timings of the anchor and of our vote, each (the machine is shared: the median is reported)."""
+
+
 def _plain_knn_vote(xyz: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
-    """The anchor: pykdtree k-query in the given order, numpy one-hot vote (self included)."""
+    """The anchor: pykdtree k-query in the given order, numpy one-hot vote over the classes present
+    (self included among the k; what one would write with pykdtree + numpy)."""
     from pykdtree.kdtree import KDTree
 
     _, idx = KDTree(xyz).query(xyz, k=k)
-    nl = labels[idx.astype(np.int64)]
-    counts = np.stack([np.count_nonzero(nl == c, axis=1) for c in range(int(labels.max()) + 1)], 1)
-    return counts.argmax(axis=1).astype(np.uint8)
+    nl = labels[idx]
+    classes = np.unique(labels[labels != UNLABELLED])
+    counts = np.stack([np.count_nonzero(nl == c, axis=1) for c in classes], 1)
+    return classes[counts.argmax(axis=1)]
+
+
+def _vote_vs_anchor(
+    xyz: np.ndarray, labels: np.ndarray, params: RefineParams
+) -> tuple[list[float], list[float]]:
+    """Seconds of the anchor and of ``knn_vote`` at ``params.knn_k``, ``VOTE_REPEATS`` times each
+    in turns (who goes first alternates, so a load change hits both alike)."""
+    anchor: list[float] = []
+    ours: list[float] = []
+    runs = (
+        (anchor, lambda: _plain_knn_vote(xyz, labels, params.knn_k)),
+        (ours, lambda: knn_vote(xyz, labels, params)),
+    )
+    for rep in range(VOTE_REPEATS):
+        for times, fn in runs if rep % 2 == 0 else runs[::-1]:
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+    return anchor, ours
 
 
 def _viewer_load(points: int, seed: int) -> dict[str, float]:
@@ -184,6 +211,7 @@ def run(
     rows: list[list[object]] = []
     accuracy: dict[str, dict[str, float]] = {}
     phases: dict[str, dict[str, float]] = {}
+    gt_labels = None
     for name, mask in (("ground-truth mask", gt_mask), ("noisy mask (5 % boundary flips)", noisy)):
         t0 = time.perf_counter()
         naive = back_project_naive(mask, proj)
@@ -191,6 +219,7 @@ def run(
         t0 = time.perf_counter()
         bp = back_project(mask, proj, xyz)
         bp_s = time.perf_counter() - t0
+        gt_labels = bp.labels if gt_labels is None else gt_labels
         c0 = time.process_time()
         ref = refine(xyz, bp.labels, params, features=feats)
         cpu[f"kNN + RF, {name}"] = time.process_time() - c0
@@ -219,9 +248,10 @@ def run(
             ]
         )
 
-    t0 = time.perf_counter()
-    _plain_knn_vote(xyz, truth, 10)
-    anchor_s = time.perf_counter() - t0
+    assert gt_labels is not None
+    load_vote = os.getloadavg()[0]
+    anchor_runs, vote_runs = _vote_vs_anchor(xyz, gt_labels, params)
+    anchor_s, vote_s = float(np.median(anchor_runs)), float(np.median(vote_runs))
     viewer = _viewer_load(viewer_points, seed)
     gt_phase = phases["ground-truth mask"]
     stage3_s = (
@@ -240,8 +270,15 @@ def run(
         "phases_s": phases,
         "stage3_s": stage3_s,
         "stage3_s_with_stage1_features": stage3_s + timings["stage1 features"],
-        "anchor_pykdtree_k10_vote_s": anchor_s,
-        "knn50_vs_anchor_ratio": gt_phase["knn"] / anchor_s,
+        "vote_vs_anchor": {
+            "k": params.knn_k,
+            "anchor_pykdtree_numpy_vote_s": anchor_s,
+            "knn_vote_s": vote_s,
+            "ratio": vote_s / anchor_s,
+            "anchor_runs_s": anchor_runs,
+            "knn_vote_runs_s": vote_runs,
+            "load_average_1min_before": load_vote,
+        },
         "accuracy": accuracy,
         "viewer": {"points": viewer_points, **viewer},
         "peak_rss_mib": _peak_rss_mib(),
@@ -253,12 +290,17 @@ def run(
         ["projection (0.25°)", f"{timings['projection']:.2f}", ""],
         ["naive back-projection (paper)", f"{gt_phase['naive_backprojection']:.3f}", "baseline"],
         ["occlusion-aware back-projection", f"{gt_phase['backprojection']:.2f}", "incl. kNN fill"],
-        ["anchor: pykdtree k=10 + numpy vote", f"{anchor_s:.2f}", "baseline"],
         [
-            "kNN vote k=50 (Morton-sorted)",
-            f"{gt_phase['knn']:.2f}",
-            f"{gt_phase['knn'] / anchor_s:.2f}× anchor",
+            f"anchor: pykdtree k={params.knn_k} + numpy one-hot vote",
+            f"{anchor_s:.2f}",
+            f"baseline; median of {VOTE_REPEATS}",
         ],
+        [
+            f"kNN vote k={params.knn_k} (Morton-sorted, numba count)",
+            f"{vote_s:.2f}",
+            f"{vote_s / anchor_s:.2f}× anchor; median of {VOTE_REPEATS}, in turns",
+        ],
+        ["kNN vote inside refine (GT mask)", f"{gt_phase['knn']:.2f}", "the run's Stage 3"],
         [
             "Stage 1 features, r = 0.06 m (reused)",
             f"{timings['stage1 features']:.2f}",
@@ -313,7 +355,13 @@ def run(
         f"{load_before:.1f} on {os.cpu_count()} cores (a shared machine: wall times inflate with "
         f"load; CPU seconds of kNN + RF: {cpu['kNN + RF, ground-truth mask']:.1f} from the GT "
         f"mask, forest features {cpu['forest features']:.1f}, Stage 1 features "
-        f'{cpu["stage1 features"]:.1f}). "Stage 1 scale only" is the same forest trained '
+        f"{cpu['stage1 features']:.1f}). The anchor and our vote run on the same labels (the "
+        f"GT mask's back-projection) at k = {params.knn_k}; our vote excludes the point itself "
+        f"(k others: a k + 1 query), the anchor counts it among its k; 1-min load before them "
+        f"{load_vote:.1f}; each run (s): anchor "
+        f"{', '.join(f'{t:.2f}' for t in anchor_runs)}, ours "
+        f"{', '.join(f'{t:.2f}' for t in vote_runs)}. "
+        '"Stage 1 scale only" is the same forest trained '
         "without the coarse-scale columns (the coarse scale's accuracy gain)."
     )
     write_results("refine", results, table, json_path=json_path, notes=notes)

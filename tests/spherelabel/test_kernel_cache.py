@@ -59,14 +59,14 @@ def test_a_cache_folder_that_cannot_be_written_is_no_error(tmp_path: Path) -> No
     assert not check_sources(pkg)
 
 
-def test_warm_means_stage1_kernels_cached_from_these_sources(tmp_path: Path) -> None:
+def test_warm_means_setup_kernels_cached_from_these_sources(tmp_path: Path) -> None:
     pkg = _copy_package(tmp_path)
     assert not kernel_cache.is_warm(pkg)  # nothing compiled yet
     check_sources(pkg)  # the stamp of these sources
-    for name in kernel_cache.STAGE1_MODULES[:-1]:
+    for name in kernel_cache.WARM_MODULES[:-1]:
         (pkg / "__pycache__" / f"{name}.k-1.py311.nbi").write_bytes(b"index")
-    assert not kernel_cache.is_warm(pkg)  # one Stage 1 module still uncompiled
-    last = kernel_cache.STAGE1_MODULES[-1]
+    assert not kernel_cache.is_warm(pkg)  # one module still uncompiled
+    last = kernel_cache.WARM_MODULES[-1]
     (pkg / "__pycache__" / f"{last}.k-1.py311.nbi").write_bytes(b"index")
     assert kernel_cache.is_warm(pkg)
     (pkg / "eigen.py").write_text((pkg / "eigen.py").read_text() + "\n# an edit\n")

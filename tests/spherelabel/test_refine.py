@@ -66,6 +66,51 @@ def test_knn_vote_fixes_an_isolated_error_and_respects_the_threshold() -> None:
     assert np.array_equal(voted[share < 0.8], half[share < 0.8])
 
 
+def _neighbour_labels(xyz: np.ndarray, labels: np.ndarray, i: int, k: int) -> np.ndarray:
+    """Labels of the k nearest other labelled points of point i (brute force, float64)."""
+    others = np.flatnonzero((labels != 255) & (np.arange(len(labels)) != i))
+    dist = np.linalg.norm(xyz[others].astype(np.float64) - xyz[i], axis=1)
+    return labels[others[np.argsort(dist, kind="stable")[:k]]]
+
+
+def _reference_vote(
+    xyz: np.ndarray, labels: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """knn_vote written out point by point: voted, majority, share, and how many rows tied."""
+    majority = np.full(len(labels), 255, np.uint8)
+    share = np.zeros(len(labels), np.float32)
+    tied = 0
+    for i in np.flatnonzero(labels != 255):
+        counts = np.bincount(_neighbour_labels(xyz, labels, i, k), minlength=256)
+        majority[i] = np.argmax(counts)  # the first of equal counts: the lower class id
+        share[i] = counts.max() / k
+        tied += int(np.sort(counts)[-2] == counts.max())
+    voted = labels.copy()
+    flip = (majority != 255) & (share >= 0.8)
+    voted[flip] = majority[flip]
+    return voted, majority, share, tied
+
+
+@pytest.mark.parametrize("k", [1, 6, 25])
+def test_knn_vote_equals_a_brute_force_reference(k: int) -> None:
+    rng = np.random.default_rng(k)
+    xyz = rng.random((600, 3)).astype(np.float32)
+    labels = rng.choice(np.array([1, 2, 4, 255], np.uint8), size=600, p=[0.35, 0.3, 0.2, 0.15])
+    region = (xyz[:, 0] < 0.4) & (labels != 255)
+    labels[region] = 2  # a one-class region where votes reach 0.8 ...
+    labels[np.flatnonzero(region & (xyz[:, 0] < 0.2))[::10]] = 4  # ... with errors to fix
+    voted, majority, share = knn_vote(xyz, labels, RefineParams(knn_k=k))
+    ref_voted, ref_majority, ref_share, tied = _reference_vote(xyz, labels, k)
+    assert np.array_equal(majority, ref_majority)  # ties included: the lower class id
+    assert np.array_equal(voted, ref_voted)
+    np.testing.assert_allclose(share, ref_share, rtol=1e-6)
+    unlabelled = labels == 255  # neither vote (the reference skips them) nor change
+    assert np.all(voted[unlabelled] == 255) and np.all(majority[unlabelled] == 255)
+    assert np.all(share[unlabelled] == 0)
+    assert np.any(voted != labels)
+    assert tied > 0 or k == 1
+
+
 def test_balanced_sample_caps_each_class() -> None:
     labels = np.r_[np.full(1000, 1), np.full(30, 2), np.full(200, 4)].astype(np.uint8)
     idx = balanced_sample(labels, 100, seed=0)
