@@ -1,7 +1,7 @@
 """``spherelabel bench ingest``: the worker's ingest of uploaded scans, as a campaign meets it.
 
 Per worker concurrency C: a fresh data dir (SQLite, embedded queue), uvicorn on loopback, ``scans``
-synthetic mangrove scans (about 0.8 M points each at the default 0.25°) uploaded with the client,
+synthetic mangrove scans (about 0.7 M points each at the default 0.25°) uploaded with the client,
 which queues one ingest job per scan (read, scanner pose, projection, features, every stack, the
 maps' previews, storing the artefacts). Only then is ``spherelabel worker --concurrency C`` started,
 so its start-up is not an ingest's. Reported per C: each job's worker time (started → finished in
@@ -84,12 +84,13 @@ def _one_concurrency(
                     argv, env=env, stdout=log, stderr=log, start_new_session=True
                 )
             try:
-                cpu0 = t0 = None
+                # (the worker's CPU seconds, the clock) when the first job has started
+                started: tuple[float, float] | None = None
                 deadline = time.monotonic() + timeout_s
                 while True:
                     jobs = api.jobs(project_id=pid, type="ingest")
-                    if cpu0 is None and any(j.status != "queued" for j in jobs):
-                        cpu0, t0 = _tree_cpu(worker.pid), time.perf_counter()
+                    if started is None and any(j.status != "queued" for j in jobs):
+                        started = _tree_cpu(worker.pid), time.perf_counter()
                     if jobs and all(j.status in ("succeeded", "failed", "cancelled") for j in jobs):
                         break
                     if worker.poll() is not None or time.monotonic() > deadline:
@@ -106,7 +107,8 @@ def _one_concurrency(
     first = min(j.started_at for j in jobs if j.started_at is not None)
     last = max(j.finished_at for j in jobs if j.finished_at is not None)
     wall = (last - first).total_seconds()
-    polled = (t1 - t0) if t0 is not None else wall
+    assert started is not None  # set at the latest on the poll that saw every job finished
+    cpu_s, polled = cpu1 - started[0], t1 - started[1]
     return {
         "concurrency": concurrency,
         "jobs": len(jobs),
@@ -114,8 +116,8 @@ def _one_concurrency(
         "job_median_s": statistics.median(per_job),
         "job_max_s": max(per_job),
         "wall_s": wall,
-        "cpu_s": (cpu1 - cpu0) if cpu0 is not None else float("nan"),
-        "cores_in_use": ((cpu1 - cpu0) / polled) if cpu0 is not None and polled > 0 else 0.0,
+        "cpu_s": cpu_s,
+        "cores_in_use": cpu_s / polled if polled > 0 else 0.0,
     }
 
 
@@ -137,9 +139,7 @@ def run_ingest_benchmark(
             runs.append(_one_concurrency(files, c, work, timeout_s=600 + 120 * scans))
         print("bench ingest: anchor (pgeof) …", file=sys.stderr)
         anchor = _pgeof_anchor(files[0], work, 3)
-        from spherelabel.io import read_scan
-
-        points = len(read_scan(files[0]).xyz)
+        points = int(anchor["points"])  # the anchor read the first scan already
     finally:
         shutil.rmtree(work, ignore_errors=True)
     load_after = os.getloadavg()
