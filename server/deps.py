@@ -69,8 +69,12 @@ SessionDep = Annotated[Session, Depends(get_session)]
 TokenDep = Annotated[str | None, Depends(oauth2_scheme)]
 
 
-def user_for_token(session: Session, settings: Settings, token: str | None) -> User:
-    """The active user owning ``token``; Unauthorized otherwise. Ends the read transaction."""
+def user_for_token(
+    session: Session, settings: Settings, token: str | None, *, end_read: bool = True
+) -> User:
+    """The active user owning ``token``; Unauthorized otherwise. Ends the read transaction
+    unless ``end_read`` is False (the caller reads on and ends it: one transaction, two round
+    trips fewer)."""
     if not token:
         raise Unauthorized("not authenticated: send 'Authorization: Bearer <token>'")
     row = session.scalar(
@@ -87,7 +91,8 @@ def user_for_token(session: Session, settings: Settings, token: str | None) -> U
     stale_touch = row.kind is TokenKind.api and (
         row.last_used_at is None or now - row.last_used_at > _TOUCH_EVERY
     )
-    session.commit()  # end the read: writers start their own (see db.session.begin_write)
+    if end_read or stale_touch:
+        session.commit()  # end the read: writers start their own (see db.session.begin_write)
     if stale_touch:  # throttled: a write per request would serialise every request on SQLite
         try:
             begin_write(session)
@@ -161,7 +166,9 @@ def _project_guard(
     param = f"{scope}_id"
 
     def guard(session: Session, settings: Settings, token: str | None, **extra: Any) -> User:
-        user = user_for_token(session, settings, token or extra.get("access_token"))
+        user = user_for_token(
+            session, settings, token or extra.get("access_token"), end_read=scope is None
+        )
         if scope is not None:
             members_service.require_for(
                 session, user=user, scope=scope, ident=extra[param], role=role

@@ -191,7 +191,7 @@ def save_patch(
         ver = files.decode_patch(
             verified.file.read(), shape=shape, num_classes=None, what="verified patch"
         )
-    arr, full_verified = service.patched(
+    edited = service.patched(
         session,
         storage,
         scan=scan,
@@ -206,13 +206,14 @@ def save_patch(
         storage,
         scan=scan,
         base_version=base,
-        mask=arr,
-        verified=full_verified,
+        mask=edited.mask,
+        verified=edited.verified,
         author_id=user.id,
         source=source,
         message=message,
         edit=_edit(tool, active_seconds),
         merge=merge,
+        base=edited.base,
     )
     return _with_etag(response, row, based_on=base)
 

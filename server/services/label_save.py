@@ -58,6 +58,7 @@ def save_version(
     mask_png: bytes | None = None,
     counts: list[int] | None = None,
     merge: bool = False,
+    base: tuple[LabelVersion | None, np.ndarray] | None = None,
 ) -> LabelVersion:
     """Append a version after the head; ``mask`` was edited from ``base_version``.
 
@@ -73,14 +74,17 @@ def save_version(
             the head's).
         mask_png: ``mask`` already encoded as an 8-bit grey PNG (``storable_png``), stored as is.
         counts: the 256-bin histogram of ``mask`` if the caller has it (``decode_mask``).
+        base: the row of ``base_version`` (None for version 0) and its (H, W) uint8 mask if the
+            caller read them already (``patched``).
     """
     shape = require_ready(scan)
     if not merge or base_version > scan.head_version:
         check_base(scan, base_version)
-    base_row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
-    blobs = artefacts_service.scan_blobs(session, scan_id=scan.id)
-    valid = artefacts_service.valid_mask(storage, blobs.get("winner.npy"), shape)
-    base_mask = mask_of(storage, session, scan, base_row)
+    if base is None:
+        row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
+        base = row, mask_of(storage, session, scan, row)
+    base_row, base_mask = base
+    valid = _valid(session, storage, scan, shape)
     # Everything above depends on the base alone; the head is read only now, so the window in
     # which another save can overtake this one is the merge, the encoding and the write.
     # On SQLite the first attempt prepares outside any lock (its write lock is the whole
@@ -92,12 +96,13 @@ def save_version(
     lock_first = merge and session.get_bind().dialect.name != "sqlite"
     with _turn(scan.id):
         head_version = scan.head_version if lock_first else _read_head(session, scan.id)
+        head_row: LabelVersion | None = None  # read with the lock where it could be
         if not merge and head_version != base_version:
             _stale(scan.id, head_version)
         for attempt in range(_MERGE_ATTEMPTS):
             locked = merge and (attempt > 0 or lock_first)
             if locked:
-                head_version = _lock_head(session, scan.id)
+                head_version, head_row = _lock_head(session, scan.id)
             try:
                 row = _attempt(
                     session,
@@ -109,6 +114,7 @@ def save_version(
                     base_mask=base_mask,
                     base_version=base_version,
                     head_version=head_version,
+                    head_row=head_row,
                     mask=mask,
                     verified=verified,
                     edit=edit,
@@ -162,14 +168,46 @@ def _read_head(session: Session, scan_id: int) -> int:
     return int(head)
 
 
-def _lock_head(session: Session, scan_id: int) -> int:
-    """Start the write transaction holding the scan's head: its current version."""
-    begin_write(session)
-    head = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan_id).with_for_update())
-    if head is None:
+def _lock_head(session: Session, scan_id: int) -> tuple[int, LabelVersion | None]:
+    """Start the write transaction holding the scan's head: its current version and, in the
+    same round trip, that version's row (None where the row read is not that version's: a
+    head that moved while this waited for the lock is read again by the caller)."""
+    if session.get_bind().dialect.name == "sqlite":
+        begin_write(session)
+    # On PostgreSQL the reads of this save so far (READ COMMITTED: no snapshot is held) and its
+    # writes share one transaction: ending the reads first would cost two round trips.
+    found = session.execute(
+        sa.select(Scan.head_version, LabelVersion)
+        .select_from(Scan)
+        .outerjoin(
+            LabelVersion,
+            sa.and_(LabelVersion.scan_id == Scan.id, LabelVersion.version == Scan.head_version),
+        )
+        .where(Scan.id == scan_id)
+        .with_for_update(of=Scan)
+    ).one_or_none()
+    if found is None:
         session.rollback()
         raise NotFound(f"scan {scan_id} does not exist")
-    return int(head)
+    head, row = int(found[0]), found[1]
+    return head, row if row is not None and row.version == head else None
+
+
+_valid_cache: dict[tuple[int, int, str, str], str | None] = {}  # a small entry per scan
+
+
+def _valid(session: Session, storage: Storage, scan: Scan, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool pixels with a point. A scan with label versions is never projected again
+    (``scans.set_position`` refuses), so its winner map's blob is looked up once per process;
+    the key names the scan row itself (SQLite may give a deleted scan's id to a new one)."""
+    key = (scan.id, scan.project_id, scan.source_sha256, scan.created_at.isoformat())
+    if scan.head_version and key in _valid_cache:
+        winner = _valid_cache[key]
+    else:
+        winner = artefacts_service.scan_blobs(session, scan_id=scan.id).get("winner.npy")
+        if scan.head_version:
+            _valid_cache[key] = winner
+    return artefacts_service.valid_mask(storage, winner, shape)
 
 
 def _attempt(
@@ -183,6 +221,7 @@ def _attempt(
     base_mask: np.ndarray,
     base_version: int,
     head_version: int,
+    head_row: LabelVersion | None,
     mask: np.ndarray,
     verified: np.ndarray | None,
     edit: Edit | None,
@@ -191,14 +230,16 @@ def _attempt(
     locked: bool,
     fields: dict[str, object],
 ) -> LabelVersion | None:
-    """One try of ``save_version`` onto ``head_version``: merged if it is past the base."""
-    head_row = base_row
+    """One try of ``save_version`` onto ``head_version`` (``head_row``: its row if read with
+    the lock, else None): merged if it is past the base."""
     out, out_verified = mask, verified
     if head_version == base_version:
+        head_row = base_row
         prev = base_mask
         changed_at = np.flatnonzero(prev.ravel() != mask.ravel())
     else:
-        head_row = get_version(session, scan_id=scan.id, version=head_version)
+        if head_row is None or head_row.version != head_version:
+            head_row = get_version(session, scan_id=scan.id, version=head_version)
         prev = recent_masks.get(storage, head_row)
         out, changed_at = label_merge.three_way(
             base_mask,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -164,6 +165,15 @@ def accept_pseudo(
     )
 
 
+@dataclass
+class Patched:
+    """What a compact save means, with what was read to build it (``save_version`` reuses it)."""
+
+    mask: np.ndarray  # (H, W) uint8 class ids, 255 = unlabelled: the base with the edit
+    verified: np.ndarray | None  # (H, W) bool, or None: verified pixels unchanged
+    base: tuple[LabelVersion | None, np.ndarray]  # the base's row (None: version 0) and mask
+
+
 def patched(
     session: Session,
     storage: Storage,
@@ -174,7 +184,7 @@ def patched(
     row0: int,
     col0: int,
     verified_patch: np.ndarray | None,
-) -> tuple[np.ndarray, np.ndarray | None]:
+) -> Patched:
     """The whole mask (and verified mask) a compact save means: its base version's with the patch
     written at (row0, col0) (columns wrap around); ``save_version(merge=True)`` takes it from there.
 
@@ -192,8 +202,11 @@ def patched(
             code="wrong_size",
         )
     base_row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
-    mask = label_merge.apply_patch(mask_of(storage, session, scan, base_row), patch, row0, col0)
-    if verified_patch is None:
-        return mask, None
-    verified = load_verified(storage, base_row, shape)
-    return mask, label_merge.apply_patch(verified, verified_patch, row0, col0)
+    base_mask = mask_of(storage, session, scan, base_row)
+    mask = label_merge.apply_patch(base_mask, patch, row0, col0)
+    verified = None
+    if verified_patch is not None:
+        verified = label_merge.apply_patch(
+            load_verified(storage, base_row, shape), verified_patch, row0, col0
+        )
+    return Patched(mask, verified, (base_row, base_mask))

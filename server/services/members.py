@@ -78,16 +78,27 @@ def require_for(
 ) -> tuple[int, Role]:
     """(project id, effective role) of the project that ``ident`` (a ``scope`` id) belongs to, in
     one query; NotFound for an unknown id or a non-member, Forbidden for a member below
-    ``role``."""
-    project_col: ColumnExpressionArgument[int | None]
-    if scope == "project":
-        what, project_col, id_col = "project", Project.id, Project.id
+    ``role``. A scan's row is loaded whole and kept in ``session.info["guarded_scan"]``: the
+    route reads it next, from the identity map instead of a second query."""
+    what = "project" if scope == "project" else _OWNED[scope][1]
+    project_id: int | None
+    if scope == "scan":
+        found = session.execute(
+            sa.select(Scan, _member_role(Scan.project_id, user)).where(Scan.id == ident)
+        ).one_or_none()
+        scan, member = (None, None) if found is None else found
+        session.info["guarded_scan"] = scan
+        project_id = None if scan is None else scan.project_id
     else:
-        model, what = _OWNED[scope]
-        project_col, id_col = model.project_id, model.id
-    query = sa.select(project_col, _member_role(project_col, user)).where(id_col == ident)
-    row = session.execute(query).one_or_none()
-    project_id, member = (None, None) if row is None else row
+        project_col: ColumnExpressionArgument[int | None]
+        if scope == "project":
+            project_col, id_col = Project.id, Project.id
+        else:
+            model = _OWNED[scope][0]
+            project_col, id_col = model.project_id, model.id
+        query = sa.select(project_col, _member_role(project_col, user)).where(id_col == ident)
+        row = session.execute(query).one_or_none()
+        project_id, member = (None, None) if row is None else row
     try:
         have = _check(user, project_id, member, role)
     except LookupError:
