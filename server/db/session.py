@@ -92,10 +92,15 @@ def begin_write(session: Session) -> None:
     """Start a write transaction now (ending any read-only one), as BEGIN IMMEDIATE on SQLite.
 
     Call it before the first statement of a read-modify-write use case so SQLite writers wait for
-    each other on the busy timeout; on PostgreSQL it only ends the previous transaction.
+    each other on the busy timeout; on PostgreSQL it only ends the previous transaction. The
+    scan a route guard read (``members.require_for``) is expired: a read-modify-write reads it
+    again inside the write transaction, not as it was before.
     """
     if session.in_transaction():
         session.commit()
+    guarded = session.info.pop("guarded_scan", None)
+    if guarded is not None:
+        session.expire(guarded)
     if session.get_bind().dialect.name == "sqlite":
         session.connection(execution_options={_BEGIN_OPTION: "IMMEDIATE"})
 
