@@ -207,6 +207,9 @@ ProjectCurator = Annotated[User, Depends(_project_guard("project", Role.curator)
 """A curator member of the path's ``{project_id}``, or an admin."""
 ScanMember = Annotated[User, Depends(_project_guard("scan", Role.annotator))]
 ScanCurator = Annotated[User, Depends(_project_guard("scan", Role.curator))]
+ScanStreamMember = Annotated[User, Depends(_project_guard("scan", Role.annotator, stream=True))]
+"""A member of the scan's project authenticated by header or ``?access_token=`` (Server-Sent
+Events only)."""
 JobMember = Annotated[User, Depends(_project_guard("job", Role.annotator))]
 JobCurator = Annotated[User, Depends(_project_guard("job", Role.curator))]
 JobStreamMember = Annotated[User, Depends(_project_guard("job", Role.annotator, stream=True))]

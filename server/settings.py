@@ -68,7 +68,9 @@ class Settings(BaseSettings):
     )
     sqlite_busy_timeout_s: float = Field(30.0, gt=0)
     migrate_on_start: bool = Field(True, description="apply Alembic migrations when the app starts")
-    sse_poll_s: float = Field(0.5, gt=0, description="how often job events re-read the job row")
+    sse_poll_s: float = Field(
+        0.5, gt=0, description="how often event streams re-read (the job row, the presence files)"
+    )
     file_cache_mb: int = Field(
         256,
         ge=0,

@@ -1,14 +1,18 @@
 """Presence on a scan: heartbeats of open annotate views, and who else is there (painting or
-looking), so people see each other before their edits meet."""
+looking), so people see each other before their edits meet; also as Server-Sent Events."""
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Body, Response, status
+from fastapi import APIRouter, Body, Request, Response, status
+from fastapi.sse import EventSourceResponse, ServerSentEvent
 from pydantic import BaseModel, ConfigDict, Field
+from starlette.concurrency import run_in_threadpool
 
-from ..deps import ScanMember, SessionDep, StorageDep
+from ..deps import ScanMember, ScanStreamMember, SessionDep, SettingsDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..services import presence as service
 from ..services import scans as scans_service
@@ -63,3 +67,41 @@ def leave(scan_id: PathId, user: ScanMember, storage: StorageDep) -> Response:
     """I closed the scan."""
     service.leave(storage, scan_id=scan_id, user_id=user.id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.get(
+    "/events",
+    response_class=EventSourceResponse,
+    responses={
+        200: {"description": "`presence` events: the others on the scan (a PresentRead list)"},
+        **NOT_FOUND,
+    },
+)
+async def presence_events(
+    scan_id: PathId,
+    user: ScanStreamMember,  # also answers 404 for an unknown scan
+    request: Request,
+    storage: StorageDep,
+    settings: SettingsDep,
+) -> AsyncIterator[ServerSentEvent]:
+    """The others with the scan open, as Server-Sent Events: a ``presence`` event at once, then
+    one whenever someone arrives, leaves, or starts or stops painting (not as ``seen_s`` grows).
+    Heartbeats are files, so this re-reads them every ``sse_poll_s``; after 15 s without an event
+    a ``: ping`` comment keeps proxies from closing the stream. May pass ``?access_token=``."""
+    me = user.id
+
+    def others() -> list[PresentRead]:
+        found = service.present(storage, scan_id=scan_id)
+        return [PresentRead(**vars(p)) for p in found if p.user_id != me]
+
+    last: set[tuple[int, bool]] | None = None
+    seq = 0
+    # a server on ASGI spec 2.3 (uvicorn) cancels this on disconnect; on 2.4 the check ends it
+    while not await request.is_disconnected():
+        current = await run_in_threadpool(others)
+        state = {(p.user_id, p.painting) for p in current}
+        if state != last:
+            seq += 1
+            yield ServerSentEvent(data=current, event="presence", id=str(seq))
+            last = state
+        await asyncio.sleep(settings.sse_poll_s)

@@ -252,3 +252,5 @@ def live(app: FastAPI) -> Iterator[str]:
         server.should_exit = True
         thread.join(10)
         sock.close()
+    # uvicorn waits for the requests it runs: one that outlived its client (a stream) shows here
+    assert not thread.is_alive(), "uvicorn did not stop within 10 s: a request is still running"

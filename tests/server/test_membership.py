@@ -198,8 +198,11 @@ def test_the_membership_matrix_over_every_project_scoped_route(
         for label in passing:
             who = world.callers()[label]
             url = fill(method, path, world, label)
-            r = client.request(method.upper(), url, headers=who.headers)
-            body = r.json() if r.content and "json" in r.headers["content-type"] else None
+            with client.stream(method.upper(), url, headers=who.headers) as r:
+                kind = r.headers.get("content-type", "")
+                if not kind.startswith("text/event-stream"):  # may never end (presence): head only
+                    r.read()
+            body = r.json() if "json" in kind and r.content else None
             detail = body.get("detail", "") if isinstance(body, dict) else ""
             assert r.status_code not in (401, 403) and r.status_code < 500, (
                 method, url, label, r.status_code, r.text[:200],

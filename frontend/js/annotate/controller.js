@@ -67,7 +67,7 @@ export class AnnotateController {
     /** @type {api.Region|null} the region in the address (the review item's that opened the view) */
     this.region = regionFromQuery(query);
 
-    // a heartbeat: who else has this scan open, and is painting (the session knows my last edit)
+    // heartbeats and a stream: who else has this scan open, and is painting (the session knows my last edit)
     this.presence = startPresence(scan.id, () => this.session.lastEdit,
       Number(query.get("presence") || localStorage.getItem("spherelabel.presenceMs") || 5000));
     this.dom = buildLayout({
@@ -323,6 +323,7 @@ export class AnnotateController {
   /** A whole edit is finished (stroke end, fill, undo…). */
   edited() {
     this.session.markEdited();
+    this.presence.edited();  // the first edit after a pause tells the others at once
     this.dom.undoBtn.disabled = !this.history.undoStack.length;
     this.dom.redoBtn.disabled = !this.history.redoStack.length;
     this.scheduleMinimap();
