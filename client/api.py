@@ -236,6 +236,45 @@ class Client:
         return self._save("PATCH", scan_id, base, files, source, message, tool, active_seconds,
                           merge, where)  # fmt: skip
 
+    def save_pixels(
+        self,
+        scan_id: int,
+        rows: Sequence[int] | np.ndarray,
+        cols: Sequence[int] | np.ndarray,
+        classes: Sequence[int] | np.ndarray | int,
+        *,
+        base: LabelMask | int | str,
+        verified: bool | None = None,
+        source: str = "manual",
+        message: str = "",
+        tool: str | None = None,
+        active_seconds: float | None = None,
+        merge: bool = True,
+    ) -> SavedLabels:
+        """Save scattered pixels: (``rows[i]``, ``cols[i]``) gets ``classes[i]``, or ``classes``
+        itself for all of them when it is one int (255 = unlabelled), over ``base``; merged and
+        conflicting as ``save_labels``. ``rows``/``cols``/``classes``: (n,) integers, n at most
+        200,000 (``np.nonzero`` of a mask gives the first two); ``verified``: true or false sets
+        those pixels' verified flag, None leaves it."""
+        body: dict[str, Any] = {
+            "rows": _int_list(rows, "rows"),
+            "cols": _int_list(cols, "cols"),
+            "verified": verified,
+            "source": source,
+            "message": message,
+            "tool": tool,
+            "active_seconds": active_seconds,
+            "merge": merge,
+        }
+        if isinstance(classes, int | np.integer):
+            body["class_id"] = int(classes)
+        else:
+            body["classes"] = _int_list(classes, "classes")
+        reply = self.request("PATCH", f"/scans/{scan_id}/labels/pixels",
+                             what=f"save labels ({scan_id})", headers={"If-Match": _tag(base)},
+                             json=body)  # fmt: skip
+        return _saved(reply)
+
     def _save(
         self,
         method: str,
@@ -249,7 +288,6 @@ class Client:
         merge: bool,
         extra: dict[str, str],
     ) -> SavedLabels:
-        tag = base.etag if isinstance(base, LabelMask) else str(base)
         data: dict[str, str] = {"source": source, "message": message, **extra}
         if tool is not None:
             data["tool"] = tool
@@ -258,13 +296,8 @@ class Client:
         if not merge:
             data["merge"] = "false"
         reply = self.request(method, f"/scans/{scan_id}/labels", what=f"save labels ({scan_id})",
-                             headers={"If-Match": tag}, files=files, data=data)  # fmt: skip
-        body = reply.json()
-        return SavedLabels(
-            version=LabelVersionRead.model_validate(body),
-            etag=reply.headers.get("etag", f'"{body["version"]}"'),
-            merged=bool(body.get("merged")),
-        )
+                             headers={"If-Match": _tag(base)}, files=files, data=data)  # fmt: skip
+        return _saved(reply)
 
     def label_versions(self, scan_id: int) -> list[LabelVersionRead]:
         return self._models(LabelVersionRead, f"/scans/{scan_id}/labels/versions")
@@ -371,6 +404,30 @@ class Client:
             self.download(f"/jobs/{done.id}/files/{f['name']}", out_dir, name=Path(f["name"]).name)
             for f in done.result.get("files", [])
         ]
+
+
+def _tag(base: LabelMask | int | str) -> str:
+    """The If-Match of a save based on ``base`` (a mask read, a version number or an ETag)."""
+    return base.etag if isinstance(base, LabelMask) else str(base)
+
+
+def _saved(reply: httpx.Response) -> SavedLabels:
+    body = reply.json()
+    return SavedLabels(
+        version=LabelVersionRead.model_validate(body),
+        etag=reply.headers.get("etag", f'"{body["version"]}"'),
+        merged=bool(body.get("merged")),
+    )
+
+
+def _int_list(values: Sequence[int] | np.ndarray, what: str) -> list[int]:
+    """(n,) integers (a list or any integer numpy array) as a JSON list."""
+    arr = np.asarray(values)
+    if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
+        raise TypeError(
+            f"{what} must be a 1-D list or array of integers, got {arr.dtype}{arr.shape}"
+        )
+    return [int(v) for v in arr.tolist()]
 
 
 def attachment_name(reply: httpx.Response) -> str | None:

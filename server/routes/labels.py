@@ -1,6 +1,6 @@
 """Label masks: the current mask, saving a version (If-Match; a stale base is merged onto the
 head, 409 only where both sides changed a pixel differently), a compact save of the changed
-region, history, any version, revert, accepting the pseudo-label."""
+region or of a pixel list, history, any version, revert, accepting the pseudo-label."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from ..db import LabelSource, Scan
 from ..deps import ScanMember, SessionDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.ids import MAX_ID
-from ..schemas.labels import AcceptRequest, LabelVersionRead, RevertRequest
+from ..schemas.labels import AcceptRequest, LabelVersionRead, PixelSave, RevertRequest
 from ..services import label_files as files
 from ..services import labels as service
 from ..services import scans as scans_service
@@ -35,7 +35,11 @@ SAVE_ERRORS: Responses = {
         " where no merge applies (current_version)",
     },
     413: {"model": Problem, "description": "mask too large"},
-    422: {"model": Problem, "description": "wrong mask size, unknown class id, not a PNG"},
+    422: {
+        "model": Problem,
+        "description": "wrong mask size, unknown class id, not a PNG; a pixel off the grid or"
+        " listed twice with different classes",
+    },
     428: {"model": Problem, "description": "If-Match missing"},
 }
 IfMatch = Annotated[
@@ -213,6 +217,40 @@ def save_patch(
         message=message,
         edit=_edit(tool, active_seconds),
         merge=merge,
+    )
+    return _with_etag(response, row, based_on=base)
+
+
+@router.patch("/pixels", response_model=LabelVersionRead, responses=SAVE_ERRORS)
+def save_pixels(
+    scan_id: PathId,
+    body: PixelSave,
+    response: Response,
+    user: ScanMember,
+    session: SessionDep,
+    storage: StorageDep,
+    if_match: IfMatch = None,
+) -> LabelVersionRead:
+    """Save a compact change as a list of pixels (JSON): ``classes[i]`` (or ``class_id`` for all)
+    at (``rows[i]``, ``cols[i]``) over the base version named by If-Match; ``verified`` true or
+    false sets those pixels' verified flag. Pixels equal to the base are no change; the rest is
+    saved (and merged onto a newer head) as ``PUT`` would."""
+    base, scan, _ = _save_target(session, scan_id, if_match, body.merge)
+    arr, full_verified = service.with_pixels(
+        session, storage, scan=scan, base_version=base, body=body
+    )
+    row = service.save_version(
+        session,
+        storage,
+        scan=scan,
+        base_version=base,
+        mask=arr,
+        verified=full_verified,
+        author_id=user.id,
+        source=body.source,
+        message=body.message,
+        edit=_edit(body.tool, body.active_seconds),
+        merge=body.merge,
     )
     return _with_etag(response, row, based_on=base)
 

@@ -1,4 +1,5 @@
-"""Label versions: what a version looks like, revert and accept-pseudo-label requests."""
+"""Label versions: what a version looks like, revert and accept-pseudo-label requests, the
+pixel-list save body."""
 
 from __future__ import annotations
 
@@ -9,6 +10,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..db import LabelSource
 from .ids import MAX_ID, Flag
+
+MAX_PIXELS = 200_000
+"""The most pixels one pixel-list save may name (a larger edit is a patch or a whole mask)."""
 
 
 class Region(BaseModel):
@@ -102,4 +106,55 @@ class AcceptRequest(BaseModel):
     def _something(self) -> AcceptRequest:
         if self.region is None and self.min_confidence is None:
             raise ValueError("give a region, a min_confidence or both")
+        return self
+
+
+GridIndex = Annotated[int, Field(ge=0, le=100_000, strict=True)]
+ClassId = Annotated[int, Field(ge=0, le=255, strict=True)]
+PixelList = Annotated[list[GridIndex], Field(min_length=1, max_length=MAX_PIXELS)]
+
+
+class PixelSave(BaseModel):
+    """A compact save of scattered pixels: pixel ``i`` is (``rows[i]``, ``cols[i]``) and gets
+    ``classes[i]``, or ``class_id`` for all of them (255 = unlabelled). The grid and the schema
+    are checked against the scan (``labels.with_pixels``)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {"rows": [200, 200, 201], "cols": [10, 11, 10], "class_id": 2, "tool": "lasso"},
+                {"rows": [5, 6], "cols": [7, 7], "classes": [1, 255], "verified": True},
+            ]
+        },
+    )
+    rows: PixelList
+    cols: PixelList
+    classes: Annotated[list[ClassId], Field(min_length=1, max_length=MAX_PIXELS)] | None = None
+    class_id: ClassId | None = Field(None, description="one class for every pixel listed")
+    verified: Flag | None = Field(
+        None, description="true: the listed pixels become verified, false: not; null: unchanged"
+    )
+    source: LabelSource = LabelSource.manual
+    tool: Annotated[str, Field(max_length=32)] | None = None
+    active_seconds: Annotated[float, Field(ge=0, le=86_400)] | None = None
+    message: Annotated[str, Field(max_length=2000)] = ""
+    merge: Flag = Field(
+        True,
+        description="on a stale base, merge the changes onto the head (default); false: 409"
+        " stale_version whenever someone saved since the base",
+    )
+
+    @model_validator(mode="after")
+    def _one_class_each(self) -> PixelSave:
+        if (self.classes is None) == (self.class_id is None):
+            raise ValueError("give exactly one of classes (one per pixel) and class_id (for all)")
+        lengths = {"rows": len(self.rows), "cols": len(self.cols)}
+        if self.classes is not None:
+            lengths["classes"] = len(self.classes)
+        if len(set(lengths.values())) != 1:
+            raise ValueError(
+                f"{', '.join(lengths)} need one entry per pixel each; got "
+                + ", ".join(f"{n} {name}" for name, n in lengths.items())
+            )
         return self

@@ -1,6 +1,6 @@
 """Label files at the door: PNG masks decoded and checked against the scan's grid and class
-schema (whole masks and the patches of a compact save), PNG encoding, and the ETag / If-Match
-of a label version."""
+schema (whole masks and the patches of a compact save; the class ids of a pixel list), PNG
+encoding, and the ETag / If-Match of a label version."""
 
 from __future__ import annotations
 
@@ -151,6 +151,11 @@ def _check_ids(counts: list[int], num_classes: int, what: str = "mask") -> None:
             code="unknown_class",
             class_ids=[int(b) for b in bad[:10]],
         )
+
+
+def check_class_ids(values: np.ndarray, *, num_classes: int, what: str) -> None:
+    """422 for class ids in ``values`` (any shape, uint8) that are not 0..K-1 or 255."""
+    _check_ids(np.bincount(values.ravel(), minlength=256).tolist(), num_classes, what)
 
 
 def decode_verified(data: bytes, *, shape: tuple[int, int]) -> np.ndarray:

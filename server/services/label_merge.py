@@ -1,4 +1,5 @@
-"""Three-way merge of label saves, and the compact save body (a patch of the changed region).
+"""Three-way merge of label saves, and the compact save bodies (a patch of the changed region, a
+list of pixels).
 
 A save names its base version. When others saved since, the pixels the save changed against its
 base are laid onto the current head, provided the head did not change the same pixels to
@@ -104,4 +105,52 @@ def apply_patch(base: np.ndarray, patch: np.ndarray, row0: int, col0: int) -> np
     rows, cols = patch_index(base.shape, patch.shape, row0, col0)
     out = base.copy()
     out[rows, cols] = patch
+    return out
+
+
+def pixel_index(shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Flat indices ((n,) int64 into the raveled grid) of the pixels (rows[i], cols[i]); 422
+    naming the first pixel off the grid (no wrap: a pixel list names each column itself).
+
+    Args:
+        rows, cols: (n,) int64, n >= 1.
+    """
+    for name, values, size in (("row", rows, shape[0]), ("column", cols, shape[1])):
+        off = np.flatnonzero((values < 0) | (values >= size))
+        if off.size:
+            i = int(off[0])
+            raise Invalid(
+                f"pixel {i} has {name} {int(values[i])}: the grid has {size} {name}s"
+                f" (0..{size - 1}; columns do not wrap in a pixel list)",
+                code="bad_pixel",
+                index=i,
+            )
+    return rows * shape[1] + cols
+
+
+def check_unique(at: np.ndarray, values: np.ndarray, shape: tuple[int, int], what: str) -> None:
+    """422 if a pixel is listed twice with different ``values`` (twice with the same is fine).
+
+    Args:
+        at: (n,) int64 flat pixel indices (``pixel_index``); values: (n,) their new values.
+    """
+    order = np.argsort(at, kind="stable")
+    at_sorted, by_pixel = at[order], values[order]
+    clash = np.flatnonzero((at_sorted[1:] == at_sorted[:-1]) & (by_pixel[1:] != by_pixel[:-1]))
+    if clash.size:
+        k = clash[np.argmin(order[clash + 1])]  # the clash whose second entry comes first
+        first, second = int(order[k]), int(order[k + 1])
+        row, col = divmod(int(at[first]), shape[1])
+        raise Invalid(
+            f"pixel (row {row}, column {col}) is listed twice with different {what}"
+            f" ({int(values[first])} at {first}, {int(values[second])} at {second})",
+            code="duplicate_pixel",
+            index=second,
+        )
+
+
+def apply_pixels(base: np.ndarray, at: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """A copy of ``base`` ((H, W)) with ``values`` ((n,), its dtype) at flat indices ``at``."""
+    out = base.copy()
+    np.put(out, at, values)
     return out

@@ -1,6 +1,7 @@
 """Label versions: the current mask and verified files, revert, accepting the ensemble's
-pseudo-label, the whole mask a compact save means; reading and saving versions live in
-``label_history`` and ``label_save`` and are named here too, where callers look for them."""
+pseudo-label, the whole mask a compact save (a patch, a pixel list) means; reading and saving
+versions live in ``label_history`` and ``label_save`` and are named here too, where callers look
+for them."""
 
 from __future__ import annotations
 
@@ -15,13 +16,13 @@ from spherelabel.scan import UNLABELLED
 
 from ..db import LabelSource, LabelVersion, Scan
 from ..errors import Invalid
-from ..schemas.labels import AcceptRequest, Region
+from ..schemas.labels import AcceptRequest, PixelSave, Region
 from ..storage import Storage
 from . import artefacts as artefacts_service
 from . import label_merge
 from . import predictions as predictions_service
 from . import projects as projects_service
-from .label_files import encode_png, etag
+from .label_files import check_class_ids, encode_png, etag
 from .label_history import empty_mask as empty_mask
 from .label_history import get_version as get_version
 from .label_history import head as head
@@ -183,17 +184,56 @@ def patched(
         verified_patch: (h, w) bool of the same region, or None (verified pixels unchanged).
     """
     shape = require_ready(scan)
-    if base_version > scan.head_version:
-        check_base(scan, base_version)
     if verified_patch is not None and verified_patch.shape != patch.shape:
         raise Invalid(
             f"the verified patch is {verified_patch.shape[1]}×{verified_patch.shape[0]} pixels,"
             f" the mask patch {patch.shape[1]}×{patch.shape[0]}: they cover one region",
             code="wrong_size",
         )
-    base_row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
-    mask = label_merge.apply_patch(mask_of(storage, session, scan, base_row), patch, row0, col0)
+    base_row, base_mask = _compact_base(session, storage, scan, base_version)
+    mask = label_merge.apply_patch(base_mask, patch, row0, col0)
     if verified_patch is None:
         return mask, None
     verified = load_verified(storage, base_row, shape)
     return mask, label_merge.apply_patch(verified, verified_patch, row0, col0)
+
+
+def with_pixels(
+    session: Session, storage: Storage, *, scan: Scan, base_version: int, body: PixelSave
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The whole mask (and verified mask) a pixel-list save means: its base version's with the
+    listed pixels set, as ``patched`` does for a region. 422 for a pixel off the grid, an unknown
+    class id, or a pixel listed twice with different classes.
+
+    Returns:
+        (H, W) uint8 class ids (255 = unlabelled); (H, W) bool verified pixels, or None where
+        ``body.verified`` is null (unchanged).
+    """
+    shape = require_ready(scan)
+    at = label_merge.pixel_index(
+        shape, np.asarray(body.rows, dtype=np.int64), np.asarray(body.cols, dtype=np.int64)
+    )
+    if body.classes is None:
+        values = np.full(at.size, body.class_id, dtype=np.uint8)
+    else:
+        values = np.asarray(body.classes, dtype=np.uint8)
+        label_merge.check_unique(at, values, shape, "classes")
+    num_classes = len(scan.project.class_schema["classes"])
+    check_class_ids(values, num_classes=num_classes, what="pixel list")
+    base_row, base_mask = _compact_base(session, storage, scan, base_version)
+    mask = label_merge.apply_pixels(base_mask, at, values)
+    if body.verified is None:
+        return mask, None
+    verified = load_verified(storage, base_row, shape)
+    return mask, label_merge.apply_pixels(verified, at, np.full(at.size, body.verified))
+
+
+def _compact_base(
+    session: Session, storage: Storage, scan: Scan, base_version: int
+) -> tuple[LabelVersion | None, np.ndarray]:
+    """The version a compact save is written over (None before the first save) and its (H, W)
+    uint8 mask; a base past the head is a 409 stale_version."""
+    if base_version > scan.head_version:
+        check_base(scan, base_version)
+    row = get_version(session, scan_id=scan.id, version=base_version) if base_version else None
+    return row, mask_of(storage, session, scan, row)

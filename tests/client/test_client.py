@@ -4,6 +4,7 @@ followed through server-sent events, downloads."""
 
 from __future__ import annotations
 
+import io
 import socket
 import threading
 import time
@@ -13,12 +14,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from client import (
     Client,
     JobFailed,
     NotAuthenticated,
     NotFound,
+    Refused,
     ServerUnreachable,
     VersionConflict,
     file_sha256,
@@ -180,6 +183,30 @@ def test_disjoint_patches_on_a_stale_base_merge_and_strict_saves_refuse(
         with pytest.raises(VersionConflict) as err:
             api.save_labels(ready.id, theirs, base=start, merge=False)
         assert err.value.current_version == b.version.version
+
+
+def test_a_pixel_list_from_numpy_saves_merges_and_verifies(server: Live, ready: ScanRead) -> None:
+    with server.client() as api:
+        start = api.labels(ready.id)
+        changed = np.zeros(start.mask.shape, bool)
+        changed[40:42, 70:73] = True
+        a = api.save_pixels(ready.id, *np.nonzero(changed), 5, base=start, verified=True,
+                            tool="lasso")  # fmt: skip
+        assert not a.merged and a.etag.startswith(f'"v{a.version.version}-')
+        # another edit on the old base, per-pixel classes as lists: merged onto the head
+        b = api.save_pixels(ready.id, [80, 81], [7, 7], [1, 255], base=start)
+        assert b.merged and b.version.version == a.version.version + 1
+        head = api.labels(ready.id).mask
+        assert np.all(head[changed] == 5) and head[80, 7] == 1 and head[81, 7] == 255
+        verified = np.asarray(Image.open(io.BytesIO(api.request(
+            "GET", f"/scans/{ready.id}/labels/verified.png").content)))  # fmt: skip
+        assert np.all(verified[changed] > 0) and verified[80, 7] == 0
+        with pytest.raises(Refused, match="pixel 1 has column 100000"):
+            api.save_pixels(ready.id, [0, 0], [0, 100_000], 1, base=b.etag)
+        with pytest.raises(TypeError, match="rows must be a 1-D list or array of integers"):
+            api.save_pixels(ready.id, np.array([0.5]), [0], 1, base=b.etag)
+        with pytest.raises(VersionConflict):
+            api.save_pixels(ready.id, [40], [70], 2, base=start, merge=False)
 
 
 def test_follow_reports_progress_from_server_sent_events(
