@@ -1,16 +1,20 @@
 """Presence: who has a scan open in the annotate view and who is painting it, from heartbeats.
 
-Each open annotate view sends a heartbeat every few seconds; it is a small file in the storage
-cache named by scan and user (overwritten, never an accumulating log), so every server process
-and replica sharing the data dir sees it, and no table is needed. A heartbeat older than
+Each open annotate view sends a heartbeat every few seconds; it is a small file per user in the
+scan's folder of the storage cache (overwritten, never an accumulating log), so every server
+process and replica sharing the data dir sees it, and no table is needed; a folder per scan keeps
+the streams' polls (``present``) from listing the cache's rendered layers. A heartbeat older than
 ``STALE_S`` means the person left. The cache may be emptied at any time: presence is advisory.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from ..storage import Storage
 
@@ -26,8 +30,8 @@ class Present:
     seen_s: float  # seconds since the last heartbeat
 
 
-def _key(scan_id: int, user_id: int) -> str:
-    return f"presence-{scan_id}-{user_id}.json"
+def _folder(storage: Storage, scan_id: int) -> Path:
+    return storage.cache_dir / f"presence-{scan_id}"
 
 
 def beat(
@@ -36,18 +40,23 @@ def beat(
     """Record that ``user`` has the scan open (``painted_s_ago``: since their last edit)."""
     painting = painted_s_ago is not None and painted_s_ago <= PAINTING_S
     body = {"user_id": user_id, "user": user, "painting": painting, "at": time.time()}
-    storage.put_cache(_key(scan_id, user_id), json.dumps(body).encode())
+    folder = _folder(storage, scan_id)
+    folder.mkdir(exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=storage.tmp_dir, prefix="presence-")
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(json.dumps(body).encode())
+    os.replace(name, folder / f"{user_id}.json")  # atomic: a reader sees the old or the new
 
 
 def leave(storage: Storage, *, scan_id: int, user_id: int) -> None:
-    storage.cache_path(_key(scan_id, user_id)).unlink(missing_ok=True)
+    (_folder(storage, scan_id) / f"{user_id}.json").unlink(missing_ok=True)
 
 
 def present(storage: Storage, *, scan_id: int, now: float | None = None) -> list[Present]:
     """Everyone whose heartbeat for the scan is younger than ``STALE_S``, painting first."""
     now = time.time() if now is None else now
     out = []
-    for path in storage.cache_dir.glob(f"presence-{scan_id}-*.json"):
+    for path in _folder(storage, scan_id).glob("*.json"):
         try:
             body = json.loads(path.read_text())
         except (OSError, ValueError):  # removed or being replaced meanwhile
