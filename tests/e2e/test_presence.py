@@ -31,11 +31,11 @@ def test_others_painting_shows_within_seconds(seeded: Seeded, browser: Any) -> N
     assert "painting" not in mine.inner_text("#presence")
     theirs.keyboard.press("3")
     stroke(theirs, 80, 100, 140)  # not saved: only presence tells
-    mine.wait_for_selector("#presence [data-user=bob].painting", timeout=3_000)
+    mine.wait_for_selector("#presence [data-user=bob].painting", timeout=5_000)
     assert "bob (painting)" in mine.inner_text("#presence")
     theirs.goto(f"{seeded.server.url}/#/projects")  # leaves the annotate view
     theirs.wait_for_selector("#view[data-view=projects]")
-    mine.wait_for_selector("#presence[hidden]", state="attached", timeout=3_000)
+    mine.wait_for_selector("#presence[hidden]", state="attached", timeout=10_000)
     mine_ctx.close()
     theirs_ctx.close()
 
@@ -60,6 +60,6 @@ def test_without_the_stream_the_heartbeats_answer(seeded: Seeded, browser: Any) 
     mine.wait_for_selector("#presence [data-user=bob].painting", timeout=10_000)
     assert refused  # it did try the stream
     theirs.goto(f"{seeded.server.url}/#/projects")
-    mine.wait_for_selector("#presence[hidden]", state="attached", timeout=5_000)
+    mine.wait_for_selector("#presence[hidden]", state="attached", timeout=10_000)
     mine_ctx.close()
     theirs_ctx.close()

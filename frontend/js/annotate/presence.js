@@ -31,17 +31,23 @@ export function startPresence(scanId, lastEdit, everyMs = 5000) {
   let streaming = false;  // the stream is up: it, not the heartbeats' answers, says who is here
   let toldPainting = false;  // what my last heartbeat told the server
   let retry = 0;
+  /** @type {Promise<void> | null} */
+  let inflight = null;  // a heartbeat on its way: one landing after my DELETE would bring me back
 
-  async function beat() {
+  function beat() {
     if (stopped) return;
     const t = lastEdit();
     const ago = t ? (performance.now() - t) / 1000 : null;
-    try {
-      /** @type {Present[]} */
-      const others = await api.json(url, { method: "PUT", json: { painted_s_ago: ago } });
-      toldPainting = ago !== null && ago <= PAINTING_S;
-      if (!streaming) show(others);
-    } catch { /* offline or signed out: presence is advisory, the next beat tries again */ }
+    const sent = (async () => {
+      try {
+        /** @type {Present[]} */
+        const others = await api.json(url, { method: "PUT", json: { painted_s_ago: ago } });
+        toldPainting = ago !== null && ago <= PAINTING_S;
+        if (!streaming && !stopped) show(others);
+      } catch { /* offline or signed out: presence is advisory, the next beat tries again */ }
+    })();
+    inflight = sent;
+    sent.finally(() => { if (inflight === sent) inflight = null; });
   }
 
   function listen() {
@@ -77,7 +83,9 @@ export function startPresence(scanId, lastEdit, everyMs = 5000) {
       clearInterval(timer);
       clearTimeout(retry);
       abort.abort();
-      api.request(url, { method: "DELETE", keepalive: true }).catch(() => {});
+      const leave = () => api.request(url, { method: "DELETE", keepalive: true }).catch(() => {});
+      leave();
+      if (inflight) inflight.finally(leave);  // that heartbeat may land after the first DELETE
     },
   };
 }
