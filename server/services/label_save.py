@@ -94,20 +94,23 @@ def save_version(
     # server processes on one busy scan, optimistic tries there waste their merge and encoding
     # on every collision and tip the CPU into a queue.
     lock_first = merge and session.get_bind().dialect.name != "sqlite"
-    with _turn(scan.id):
-        head_version = scan.head_version if lock_first else _read_head(session, scan.id)
+    # from here on only the id: SQLite's write transaction expires the scan (begin_write), and
+    # reading it again would hold the database's write lock for one more query
+    scan_id = scan.id
+    with _turn(scan_id):
+        head_version = scan.head_version if lock_first else _read_head(session, scan_id)
         head_row: LabelVersion | None = None  # read with the lock where it could be
         if not merge and head_version != base_version:
-            _stale(scan.id, head_version)
+            _stale(scan_id, head_version)
         for attempt in range(_MERGE_ATTEMPTS):
             locked = merge and (attempt > 0 or lock_first)
             if locked:
-                head_version, head_row = _lock_head(session, scan.id)
+                head_version, head_row = _lock_head(session, scan_id)
             try:
                 row = _attempt(
                     session,
                     storage,
-                    scan=scan,
+                    scan_id=scan_id,
                     shape=shape,
                     valid=valid,
                     base_row=base_row,
@@ -134,14 +137,15 @@ def save_version(
                     session.rollback()
                 raise
             if row is not None:
+                scan.head_version = row.version
                 return row
-            current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan.id))
+            current = session.scalar(sa.select(Scan.head_version).where(Scan.id == scan_id))
             if current is None:
-                raise NotFound(f"scan {scan.id} does not exist")
+                raise NotFound(f"scan {scan_id} does not exist")
             if not merge:
-                _stale(scan.id, current)
+                _stale(scan_id, current)
             head_version = current
-        _stale(scan.id, head_version)
+        _stale(scan_id, head_version)
         raise AssertionError  # unreachable: _stale raises
 
 
@@ -214,7 +218,7 @@ def _attempt(
     session: Session,
     storage: Storage,
     *,
-    scan: Scan,
+    scan_id: int,
     shape: tuple[int, int],
     valid: np.ndarray,
     base_row: LabelVersion | None,
@@ -239,13 +243,13 @@ def _attempt(
         changed_at = np.flatnonzero(prev.ravel() != mask.ravel())
     else:
         if head_row is None or head_row.version != head_version:
-            head_row = get_version(session, scan_id=scan.id, version=head_version)
+            head_row = get_version(session, scan_id=scan_id, version=head_version)
         prev = recent_masks.get(storage, head_row)
         out, changed_at = label_merge.three_way(
             base_mask,
             mask,
             prev,
-            scan_id=scan.id,
+            scan_id=scan_id,
             base_version=base_version,
             head_version=head_version,
         )
@@ -259,7 +263,7 @@ def _attempt(
     return _append(
         session,
         storage,
-        scan=scan,
+        scan_id=scan_id,
         head_row=head_row,
         head_version=head_version,
         mask=out,
@@ -278,7 +282,7 @@ def _append(
     session: Session,
     storage: Storage,
     *,
-    scan: Scan,
+    scan_id: int,
     head_row: LabelVersion | None,
     head_version: int,
     mask: np.ndarray,
@@ -318,7 +322,7 @@ def _append(
             w.sync()
         row = _insert(
             session,
-            scan=scan,
+            scan_id=scan_id,
             head_version=head_version,
             writers=writers,
             verified_sha=verified_sha,
@@ -372,7 +376,7 @@ def _tallies(
 def _insert(
     session: Session,
     *,
-    scan: Scan,
+    scan_id: int,
     head_version: int,
     writers: list[BlobWriter],
     verified_sha: str | None,
@@ -389,7 +393,7 @@ def _insert(
     new = head_version + 1
     moved = session.execute(
         sa.update(Scan)
-        .where(Scan.id == scan.id, Scan.head_version == head_version)
+        .where(Scan.id == scan_id, Scan.head_version == head_version)
         .values(head_version=new, labelled_fraction=fractions[0], verified_fraction=fractions[1])
     )
     if rows_affected(moved) != 1:
@@ -400,7 +404,7 @@ def _insert(
     if len(writers) > 1:
         verified_sha = writers[1].commit().sha256
     row = LabelVersion(
-        scan_id=scan.id,
+        scan_id=scan_id,
         version=new,
         parent_version=head_version or None,
         mask_sha256=mask_sha,
@@ -412,7 +416,7 @@ def _insert(
         session.add(
             AnnotationEvent(
                 user_id=values["author_id"],
-                scan_id=scan.id,
+                scan_id=scan_id,
                 label_version=new,
                 tool=edit.tool,
                 pixels_changed=changed,
@@ -424,7 +428,6 @@ def _insert(
     except IntegrityError:
         session.rollback()
         return None
-    scan.head_version = new
     return row
 
 
