@@ -10,8 +10,13 @@ Steps, each skipped when its result already exists (so a second run is up in sec
    keeps each synthetic scan's ground truth as the ``ground_truth`` layer only (the evaluation
    reference), never as labels;
 4. save *seed labels* (a few patches per class, cut from the ground truth) as label version 1;
-5. queue the first train job (the demo-size ensemble, members trained by the worker), whose join
-   promotes the version and predicts every scan, which builds the review queue;
+5. the first model version: the ensemble shipped in ``models/pretrained/demo`` (trained by
+   ``spherelabel demo-checkpoint`` on other synthetic scans) imported through the API
+   (``POST /projects/{id}/models``) and promoted, which queues the predictions of every scan and
+   so builds the review queue. With ``--train`` (or when the server refuses the checkpoint for
+   the project: another grid) a train job trains the demo-size ensemble on the seeds instead,
+   and its join promotes and predicts. The first retrain after corrections fine-tunes the
+   active version's members (a train job's warm start);
 6. write the viewer's folders from the stored artefacts (``server.viewer_folders``), start the
    3D viewer, print URLs and login.
 
@@ -40,15 +45,18 @@ DEFAULT_SCANS = 12
 DEMO_USER, DEMO_PASSWORD = "demo", "spherelabel-demo"
 REAL_SCAN = Path(__file__).resolve().parents[1].parent / "shared/data/tls"
 REAL_SCAN_FILE = "rtls_riegl_vz400i_single_scan.laz"
+DEMO_CHECKPOINT = Path(__file__).resolve().parents[1] / "models/pretrained/demo"
+"""The demo's starting ensemble (``spherelabel demo-checkpoint``), one ``.pt`` per member."""
 
 
 @dataclass(frozen=True)
 class DemoSettings:
-    """What the demo builds: the project's grid and stacks and the first training's recipe.
+    """What the demo builds: the project's grid and stacks and the recipe of a training
+    (``--train``).
 
-    The defaults aim at a first run of about 10 minutes on 2 idle CPU cores (docs/benchmarks.md,
-    "demo": 916 CPU-seconds measured): a 0.5° grid (270 × 720 pixels), the three demo-size members
-    on the IRZ stack for 3 epochs, trained in parallel with one torch thread each.
+    A 0.5° grid (270 × 720 pixels), the grid the shipped checkpoint was trained on; a training
+    runs the three demo-size members on the IRZ stack for 3 epochs, in parallel with one torch
+    thread each (about 6 minutes on 2 idle CPU cores, docs/benchmarks.md "demo").
     """
 
     project: str = "demo"
@@ -75,9 +83,18 @@ def register(subparsers: Any) -> None:
     p.add_argument("--scans", type=int, default=DEFAULT_SCANS, help="synthetic scans (12)")
     p.add_argument("--seed", type=int, default=0, help="first synthetic seed")
     p.add_argument("--step", type=float, default=d.step_deg, help="grid step in degrees (0.5)")
-    p.add_argument("--epochs", type=int, default=d.epochs, help=f"training epochs ({d.epochs})")
     p.add_argument(
-        "--members", default=",".join(d.members), help="ensemble members (the demo-size three)"
+        "--train",
+        action="store_true",
+        help="train the first ensemble on the seeds instead of importing the shipped checkpoint",
+    )
+    p.add_argument(
+        "--epochs", type=int, default=d.epochs, help=f"training epochs ({d.epochs}; --train)"
+    )
+    p.add_argument(
+        "--members",
+        default=",".join(d.members),
+        help="ensemble members of a training (the demo-size three; --train)",
     )
     p.add_argument(
         "--real",
@@ -246,10 +263,19 @@ def _pipeline(
         clock.done("ingest (projection, features, maps)", f"{len(scans)} scans")
         seeded = client.seed(scans, settings, load_schema("mangrove3d").void or 0)
         clock.done("seed labels", f"{seeded} scan(s) seeded now")
-        version = client.train(pid, settings)
+        version = None
+        if not args.train:
+            version, refused = client.from_checkpoint(pid, sorted(DEMO_CHECKPOINT.glob("*.pt")))
+            if refused:
+                print(f"demo: the shipped checkpoint does not fit: {refused}; training instead")
+        if version is None:
+            version = client.train(pid, settings)
+        source = "checkpoint" if version["metrics"].get("imported") else "trained"
+        step = "import checkpoint" if source == "checkpoint" else "train"
         clock.done(
-            "train + predict + review queue",
-            f"model version {version['version']}, val mIoU {version['metrics'].get('val_miou')}",
+            f"{step} + predict + review queue",
+            f"model version {version['version']} ({version['name']}), "
+            f"val mIoU {version['metrics'].get('val_miou')}",
         )
         items = client.review_count(pid)
         viewer = root / "viewer"
@@ -271,6 +297,7 @@ def _pipeline(
             "project_id": pid,
             "scans": [s["name"] for s in scans],
             "model_version": version["version"],
+            "model_source": source,
             "review_items_open": items,
             "steps_s": clock.steps,
             "total_s": clock.total,

@@ -2,10 +2,11 @@
 
 ``DemoClient`` logs in as the demo user and drives the running server and worker exactly as a
 batch user would: create the project (with its annotation guideline), import the scans (the worker
-ingests them: projection, features, maps), replace each synthetic scan's imported ground truth
-by seed labels, queue the first train job (members on the worker; its join promotes the version
-and queues the predict job that builds the review queue) and follow every job with a progress
-bar. A second run finds the project, the scans, the seeds and the model version and does nothing.
+ingests them: projection, features, maps), save seed labels on each synthetic scan, then the
+first model version: import the shipped checkpoint and promote it (the promotion queues the
+predict jobs that build the review queue), or queue a train job (members on the worker; its join
+promotes the version and queues the predict jobs); every job is followed with a progress bar. A
+second run finds the project, the scans, the seeds and the model version and does nothing.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
-from client import Client, ClientError, NotFound, RetryPolicy
+from client import Client, ClientError, NotFound, Refused, RetryPolicy
 from spherelabel.errors import SphereLabelError
 from spherelabel.progress import cli_bar
 
@@ -189,6 +190,29 @@ class DemoClient:
         return len(todo)
 
     # -- the ensemble ---------------------------------------------------------------------------
+    def from_checkpoint(self, pid: int, files: list[Path]) -> tuple[dict[str, Any] | None, str]:
+        """The first model version from member checkpoint ``files``: imported unless the project
+        has a version, promoted unless one is active, its predictions followed. Returns (the
+        active version, "") or, when the server refuses the files for this project, (None, why).
+        """
+        versions = self.get(f"/projects/{pid}/models")
+        if not any(v["status"] == "active" for v in versions):
+            if not versions:
+                if not files:
+                    return None, "no checkpoint files"
+                try:
+                    made = self.api.import_model(pid, files, name="demo checkpoint")
+                except Refused as exc:  # another grid or classes than the checkpoint's
+                    return None, str(exc)
+                except ClientError as exc:
+                    raise DemoError(f"could not import the demo checkpoint: {exc}") from None
+                versions = [made.model_dump(mode="json")]
+            newest = int(versions[0]["id"])  # an import interrupted before its promotion
+            self._call(lambda: self.api.promote(newest), "promote the demo checkpoint")
+        self._finish_predictions(pid)
+        active = [m for m in self.get(f"/projects/{pid}/models") if m["status"] == "active"]
+        return dict(active[0]), ""
+
     def train(self, pid: int, settings: DemoSettings) -> dict[str, Any]:
         """The first model version: queue a train job unless one exists; follow it and the
         predict job its join queues. Returns the active model version."""
@@ -240,7 +264,8 @@ class DemoClient:
         return dict(active[0])
 
     def _finish_predictions(self, pid: int) -> None:
-        """Wait for predict jobs still running (a first run interrupted after training)."""
+        """Wait for the project's predict jobs still queued or running (a promotion's, or those
+        of a first run interrupted after training)."""
         rows = self.get("/jobs", project_id=pid, type="predict", limit=1000)
         if any(j["status"] not in FINISHED for j in rows):
             ids = [j["id"] for j in rows if j["status"] not in FINISHED]

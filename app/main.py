@@ -23,7 +23,7 @@ from spherelabel.cli import io_commands, project, report, stage3, synth
 from spherelabel.errors import SphereLabelError
 from workers import cli as workers_cli
 
-from . import demo, report_project
+from . import demo, demo_checkpoint, report_project
 
 Register = Callable[[Any], None]
 
@@ -41,6 +41,7 @@ COMMANDS: tuple[Register, ...] = (
     simulate_cli.register,
     report_project.register,
     demo.register,
+    demo_checkpoint.register,
 )
 BENCHMARKS: tuple[Register, ...] = (
     # one line per module that adds `spherelabel bench` subcommands

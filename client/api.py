@@ -329,6 +329,25 @@ class Client:
         rows = self.get_json(f"/projects/{project_id}/models")
         return [ModelVersionRead.model_validate(m) for m in rows]
 
+    def import_model(
+        self, project_id: int, files: Sequence[Path], name: str = ""
+    ) -> ModelVersionRead:
+        """Import member checkpoints (one ``.pt`` per member, in order) as a candidate version;
+        a file that is none or does not fit the project is refused (Refused, 422, naming it).
+        The files are read into memory so that a retried request sends them again."""
+        parts = [("files", (Path(f).name, Path(f).read_bytes(), "application/octet-stream"))
+                 for f in files]  # fmt: skip
+        return self._model(ModelVersionRead, "POST", f"/projects/{project_id}/models",
+                           files=parts, data={"name": name},
+                           what=f"import a model into project {project_id}")  # fmt: skip
+
+    def promote(self, model_id: int, *, refresh: bool = True) -> ModelVersionRead:
+        """Make the version active; with ``refresh`` (the default) the server queues predict jobs
+        of the scans not fully labelled (``jobs(type="predict")``)."""
+        return self._model(ModelVersionRead, "POST", f"/models/{model_id}/promote",
+                           params={"refresh": str(refresh).lower()},
+                           what=f"promote model version {model_id}")  # fmt: skip
+
     # -- downloads ------------------------------------------------------------------------------
     def download(self, path: str, out_dir: Path, *, name: str | None = None) -> Path:
         """Stream a GET into ``out_dir`` (as ``<name>.part``, renamed when complete); the file

@@ -5,6 +5,9 @@ member name and build options, the stack recipe and normalisation, the full clas
 grid, the tiling, the scans and label versions it was trained on and its metrics, so
 ``load_checkpoint`` needs no other config. Files are written to a temporary name and renamed
 (never half-written) and read with ``torch.load(weights_only=True)``: no pickled code runs.
+Weights may be stored as float16 (``half``: half the size, for checkpoints shipped in the
+repository); reading casts every floating-point tensor back to float32. The server, which runs no
+torch, reads the same files with ``contracts.member_file``.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from torch import nn
 
+from contracts.member_file import FORMAT
 from spherelabel.errors import ConfigError
 from spherelabel.schemas import ClassSchema
 
@@ -26,7 +30,6 @@ from .inputs import InputSpec
 from .members import MemberConfig, build_member
 from .tiling import TileParams
 
-FORMAT: Literal["spherelabel-member/1"] = "spherelabel-member/1"
 SUFFIX = ".pt"
 
 
@@ -63,11 +66,22 @@ def software_versions() -> dict[str, str]:
     return {"torch": torch.__version__, "smp": smp.__version__, "spherelabel": "0.1.0"}
 
 
-def save_checkpoint(path: str | Path, model: nn.Module, meta: CheckpointMeta) -> Path:
-    """Write ``model``'s weights and ``meta`` to ``path`` atomically (temporary file + rename)."""
+def save_checkpoint(
+    path: str | Path, model: nn.Module, meta: CheckpointMeta, *, half: bool = False
+) -> Path:
+    """Write ``model``'s weights and ``meta`` to ``path`` atomically (temporary file + rename).
+
+    half: store the parameters as float16; buffers (batch-norm statistics, whose small variances
+    float16 would round coarsely) stay as they are.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    params = {name for name, _ in model.named_parameters()}
+    state = {
+        k: v.detach().cpu().half() if half and k in params and v.is_floating_point()
+        else v.detach().cpu()
+        for k, v in model.state_dict().items()
+    }  # fmt: skip
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         torch.save({"state_dict": state, "meta": meta.to_json()}, tmp)
@@ -78,7 +92,8 @@ def save_checkpoint(path: str | Path, model: nn.Module, meta: CheckpointMeta) ->
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], CheckpointMeta]:
-    """The state dict and validated meta of a checkpoint file (ConfigError if it is not one)."""
+    """The state dict (floating-point tensors as float32, whatever was stored) and validated
+    meta of a checkpoint file (ConfigError if it is not one)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError("checkpoint file not found", path=path)
@@ -92,7 +107,8 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], Checkpoi
         meta = CheckpointMeta.model_validate(json.loads(raw["meta"]))
     except (ValidationError, json.JSONDecodeError) as exc:
         raise ConfigError(f"checkpoint metadata is invalid: {exc}", path=path) from exc
-    return raw["state_dict"], meta
+    state = {k: v.float() if v.is_floating_point() else v for k, v in raw["state_dict"].items()}
+    return state, meta
 
 
 def load_checkpoint(path: str | Path, *, device: str | torch.device = "cpu") -> LoadedMember:

@@ -1,7 +1,8 @@
 """Request body limits as a pure ASGI middleware, answering with the API's JSON problems.
 
-Scan uploads (``POST …/projects/{id}/scans``) may be as large as ``max_upload_bytes``; every other
-body (masks, JSON) at most ``max_request_bytes``. A declared Content-Length over the limit is
+Scan uploads (``POST …/projects/{id}/scans``) and model imports (``POST …/projects/{id}/models``:
+the paper's members are 50–100 MB each) may be as large as ``max_upload_bytes``; every other body
+(masks, JSON) at most ``max_request_bytes``. A declared Content-Length over the limit is
 refused before the app runs; a chunked body is counted as it streams and cut with 413 at the limit.
 """
 
@@ -13,7 +14,7 @@ import re
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-UPLOAD_PATH = re.compile(r"^/api/v1/projects/[^/]+/scans/?$")
+UPLOAD_PATH = re.compile(r"^/api/v1/projects/[^/]+/(scans|models)/?$")
 
 
 class BodyLimit:

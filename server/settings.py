@@ -26,7 +26,9 @@ class Settings(BaseSettings):
         "", description="SQLAlchemy URL; empty = SQLite file data_dir/spherelabel.db in WAL mode"
     )
     queue_url: str = Field("", description="job queue; empty = Huey SQLite file data_dir/queue.db")
-    max_upload_bytes: int = Field(8 * 2**30, gt=0, description="largest accepted scan upload")
+    max_upload_bytes: int = Field(
+        8 * 2**30, gt=0, description="largest accepted scan upload or model import"
+    )
     max_request_bytes: int = Field(
         64 * 2**20, gt=0, description="largest body of any request but a scan upload (masks, JSON)"
     )

@@ -1,5 +1,5 @@
 """Shared fixtures: the real data folder, service availability (PostgreSQL, Redis), scratch
-databases on either backend, a queued job run as a worker runs it."""
+databases on either backend, a queued job run as a worker runs it, a quick member checkpoint."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import pytest
 
@@ -87,3 +87,46 @@ def run_as_worker(settings: Settings, job_id: int) -> None:
         run_job(ctx, job_id)
     finally:
         ctx.close()
+
+
+def member_checkpoint(
+    path: Path,
+    *,
+    half: bool = False,
+    stack: str = "IRZ",
+    grid: dict[str, Any] | None = None,
+    class_schema: Any = None,
+) -> Path:
+    """An untrained ``unet_tiny`` member checkpoint (no training: quick) on ``stack`` for
+    ``class_schema`` (default Mangrove3D) on ``grid`` (default the tests' 1° grid), seed 0."""
+    import torch
+
+    from models.checkpoint import CheckpointMeta, save_checkpoint
+    from models.inputs import InputSpec
+    from models.members import MemberConfig, build_member
+    from spherelabel.projection import GridParams
+    from spherelabel.schemas import load_schema
+    from spherelabel.stacks import resolve
+
+    schema = class_schema or load_schema("mangrove3d")
+    resolved = resolve(stack)
+    channels = list(resolved.channels)
+    torch.manual_seed(0)
+    config = MemberConfig(
+        name="unet_tiny",
+        in_channels=len(channels),
+        num_classes=schema.num_classes,
+        fusion="early" if len(channels) == 3 else "multi",
+    )
+    meta = CheckpointMeta(
+        member=config,
+        inputs=InputSpec(
+            stack=resolved.name, channels=channels, groups=list(resolved.groups),
+            mean=[0.0] * len(channels), std=[1.0] * len(channels),
+        ),
+        class_schema=schema,
+        grid=GridParams.model_validate(grid or {"step_v_deg": 1.0, "step_h_deg": 1.0}).model_dump(),
+        metrics={"best_epoch": 2, "val": {"miou_no_void": 0.5}},
+        train={"seed": 0},
+    )  # fmt: skip
+    return save_checkpoint(path, build_member(config).eval(), meta, half=half)

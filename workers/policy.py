@@ -19,10 +19,10 @@ from contracts.jobs import TrainPayload
 from server.db import AnnotationEvent, Job, JobStatus, JobType, Project, Scan
 from server.db.session import begin_write
 from server.services import jobs as jobs_service
+from server.services.human_labels import human_coverage, human_version
 
 from .config import RetrainPolicy
 from .ensemble import active_version
-from .samples import human_coverage, human_version
 
 _FINISHED = (JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled)
 

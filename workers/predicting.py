@@ -26,6 +26,7 @@ from server.db import Job, ModelVersion, Project, Scan
 from server.db.session import begin_write
 from server.services import labels as labels_service
 from server.services import predictions as predictions_service
+from server.services.human_labels import human_version
 from spherelabel.progress import scaled
 from spherelabel.review import ReviewParams
 from spherelabel.scan import UNLABELLED
@@ -35,7 +36,7 @@ from .context import WorkerContext
 from .ensemble import active_version, load_members, predict, score
 from .jobrun import JobFailed, JobRun, Outcome, execute
 from .review_queue import rebuild_scan_queue
-from .samples import human_version, labelled_sample, load_sample, project_scans
+from .samples import labelled_sample, load_sample, project_scans
 
 P = TypeVar("P", bound=BaseModel)
 

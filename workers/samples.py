@@ -1,11 +1,10 @@
 """Scans as the models package wants them, read from the database and the blob storage.
 
 A scan's feature cube, manifest and winner map are the artefacts its ingest stored; its labels
-are a label version's mask. "Human" label versions are every source but ``refined`` (3D
-refinement is machine-made): seeds, painting, accepted pseudo-labels, imported ground truth.
-Training uses the newest human version of each scan; all its labelled pixels are a person's
-(verified) labels and get full weight. Optionally the pixels nobody labelled are filled with a
-model version's pseudo-labels, which the loss weighs down by their confidence.
+are a label version's mask. Training uses the newest human version of each scan
+(``server.services.human_labels``); all its labelled pixels are a person's (verified) labels and
+get full weight. Optionally the pixels nobody labelled are filled with a model version's
+pseudo-labels, which the loss weighs down by their confidence.
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
 from models.dataset import ScanSample
-from server.db import LabelSource, LabelVersion, Prediction, Scan, ScanStatus
+from server.db import Prediction, Scan, ScanStatus
 from server.services import artefacts as artefacts_service
 from server.services import labels as labels_service
 from server.services import predictions as predictions_service
@@ -48,26 +47,6 @@ def load_sample(session: Session, storage: Storage, scan: Scan) -> ScanSample:
         grid=dict(manifest.get("grid", {})),
         manifest=manifest,
     )
-
-
-def human_version(session: Session, scan_id: int) -> LabelVersion | None:
-    """The scan's newest label version made by a person (any source but ``refined``)."""
-    return session.scalar(
-        sa.select(LabelVersion)
-        .where(LabelVersion.scan_id == scan_id, LabelVersion.source != LabelSource.refined)
-        .order_by(LabelVersion.version.desc())
-        .limit(1)
-    )
-
-
-def valid_pixels(scan: Scan) -> int:
-    """Pixels with a point, as the ingest counted them (at least 1)."""
-    return max(int(scan.stats.get("ingest", {}).get("valid_pixels", 0)), 1)
-
-
-def human_coverage(scan: Scan, version: LabelVersion | None) -> float:
-    """Share of the scan's pixels with a point that ``version`` labels (0 without a version)."""
-    return 0.0 if version is None else min(version.labelled_pixels / valid_pixels(scan), 1.0)
 
 
 def labelled_sample(

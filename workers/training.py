@@ -1,7 +1,9 @@
 """Train jobs: a plan, one child job per ensemble member, then the join (``workers.versions``).
 
 A train job (the parent) plans once — the training and validation scans with the label version
-of each pinned, the members with their seeds and warm-start weights, the training parameters —
+of each pinned, the members with their seeds and warm-start weights (member i of the base
+version — ``base_model_version_id``, else the active one — when it is the same network on the
+same stack and fusion; else from scratch), the training parameters —
 stores the plan in its ``result`` and creates one child train job per member in the same
 transaction, then puts the children on the queue and stays running. Children are ordinary jobs
 (claimed, heartbeated, retried or failed by the reaper, cancelled), so members train in parallel on
@@ -43,12 +45,14 @@ from models.dataset import ScanSample
 from server.db import Job, JobStatus, JobType, ModelVersion, Project, Scan, utcnow
 from server.services import jobs as jobs_service
 from server.services import projects as projects_service
+from server.services.human_labels import human_version
+from spherelabel.stacks import resolve
 
 from .context import WorkerContext
 from .ensemble import active_version
 from .jobrun import JobCancelled, JobFailed, JobRun, Outcome, execute
 from .member_jobs import child_ids, lock_job, stored_plan
-from .samples import human_version, labelled_sample, project_scans
+from .samples import labelled_sample, project_scans
 from .versions import join
 
 if TYPE_CHECKING:
@@ -174,14 +178,15 @@ def _plan(run: JobRun, session: Session, job: Job) -> None:
     for name in names:
         get_member_spec(name)
     base_stack = str(base.members[0].get("stack")) if base is not None and base.members else None
-    stack = opts.stack or base_stack or DEFAULT_STACK
+    stack = resolve(opts.stack or base_stack or DEFAULT_STACK).name  # canonical, as stored
     val_ids = _val_split(payload.project_id, [s for s, _ in labelled], opts.val_fraction)
+    fusion = opts.fusion if len(resolve(stack).channels) > 3 else "early"  # as train_member
     members = []
     for i, name in enumerate(names):
         init = None
         if base is not None and opts.warm_start and i < len(base.members):
-            m = base.members[i]
-            if m.get("name") == name and m.get("stack") == stack:
+            m = base.members[i]  # the same network on the same inputs, or start from scratch
+            if m.get("name") == name and m.get("stack") == stack and m.get("fusion") == fusion:
                 init = m.get("weights_sha256")
         members.append(MemberPlan(name=name, seed=opts.seed + i, init_sha256=init))
     plan = TrainPlan(

@@ -10,10 +10,9 @@
    (without Void) is at least the active version's minus ``tolerance``, or when there is no active
    version; else it stays a candidate. Without validation scans there is nothing to compare, so it
    is promoted only if no version is active.
-4. After a promotion (``options.refresh``) predict jobs (``PREDICT_CHUNK`` scans each, so that
-   worker slots share them) refresh the predictions and review queue of every ready scan that
-   is not fully labelled by people (human labels on less than ``FULLY_LABELLED`` of its pixels
-   with a point).
+4. After a promotion (``options.refresh``) predict jobs refresh the predictions and review
+   queue of every ready scan not fully labelled by people: ``models_service.refresh_jobs``, the
+   jobs a promotion through the API queues too, created once per train job.
 """
 
 from __future__ import annotations
@@ -24,20 +23,14 @@ import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
 from contracts.errors import Contended
-from contracts.jobs import PredictPayload, TrainOptions
-from server.db import Job, JobType, ModelStatus, ModelVersion, Project, Scan
-from server.services import jobs as jobs_service
+from contracts.jobs import TrainOptions
+from server.db import Job, ModelStatus, ModelVersion, Project, Scan
 from server.services import models as models_service
-from server.services import projects as projects_service
 
 from .ensemble import active_version, load_members, score, score_probs
 from .jobrun import JobFailed, JobRun, Outcome
 from .member_jobs import child_ids, lock_job, stored_plan
-from .samples import human_coverage, human_version, labelled_sample, project_scans
-
-FULLY_LABELLED = 0.999
-PREDICT_CHUNK = 5
-"""Scans per refresh predict job: 10 scans make two jobs, which two worker slots run at once."""
+from .samples import labelled_sample
 
 
 def join(run: JobRun, job: Job) -> Outcome:
@@ -205,39 +198,20 @@ def _promote(session: Session, model_id: int) -> None:
 
 
 def refresh_predictions(run: JobRun, parent_id: int, model_id: int, project_id: int) -> int | None:
-    """Queue predict jobs for the scans not fully labelled (once per train job), at most
-    ``PREDICT_CHUNK`` scans each so that several worker slots share the refresh; the first job's
-    id is returned (``result["predict_job_id"]``; all of them in ``predict_job_ids``)."""
+    """Queue the refresh's predict jobs (``models_service.refresh_jobs``) once per train job;
+    the first job's id is returned (``result["predict_job_id"]``; all in ``predict_job_ids``)."""
     with run.ctx.db.session_factory() as session:
-        scans, _ = project_scans(session, project_id)
-        todo = [
-            s.id for s in scans if human_coverage(s, human_version(session, s.id)) < FULLY_LABELLED
-        ]
         parent = lock_job(session, parent_id)
         assert parent is not None
         if "predict_job_id" in parent.result:
             session.commit()
             found: int | None = parent.result["predict_job_id"]
             return found
-        jobs = []
-        if todo:
-            projects_service.get_project(session, project_id=project_id)
-            for start in range(0, len(todo), PREDICT_CHUNK):
-                job = jobs_service.new_job(
-                    type=JobType.predict,
-                    payload=PredictPayload(
-                        project_id=project_id,
-                        scan_ids=todo[start : start + PREDICT_CHUNK],
-                        model_version_id=model_id,
-                    ),
-                    user=None,
-                    project_id=project_id,
-                )
-                job.created_by_id = parent.created_by_id
-                jobs.append(job)
-            session.add_all(jobs)
-            session.flush()
+        jobs = models_service.refresh_jobs(
+            session, project_id=project_id, model_id=model_id, created_by_id=parent.created_by_id
+        )
         ids = [j.id for j in jobs]
+        scans = sum(len(j.payload["scan_ids"]) for j in jobs)
         parent.result = {
             **parent.result,
             "predict_job_id": ids[0] if ids else None,
@@ -249,5 +223,5 @@ def refresh_predictions(run: JobRun, parent_id: int, model_id: int, project_id: 
         return None
     for job_id in ids:
         run.ctx.enqueue(job_id)
-    run.log(f"queued predict job(s) {ids} for {len(todo)} scan(s)")
+    run.log(f"queued predict job(s) {ids} for {scans} scan(s)")
     return ids[0]

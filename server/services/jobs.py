@@ -64,7 +64,7 @@ def enqueue(settings: Settings | None, job_ids: Iterable[int]) -> None:
             log.warning("could not enqueue job %s; the workers' sweep will", job_id, exc_info=True)
 
 
-def _check_stack(project: Project, stack: str) -> None:
+def check_stack(project: Project, stack: str) -> None:
     """Invalid (422) unless ``stack`` is a stack name whose groups the project's scans have."""
     try:
         wanted = resolve(stack)
@@ -90,7 +90,7 @@ def _check_refs(session: Session, body: JobCreate) -> tuple[int | None, int | No
     if project_id is not None and project is None:
         raise NotFound(f"project {project_id} does not exist")
     if isinstance(payload, TrainPayload) and project is not None and payload.options.stack:
-        _check_stack(project, payload.options.stack)
+        check_stack(project, payload.options.stack)
     wanted = scan_ids + ([scan_id] if scan_id is not None else [])
     if wanted:
         found = dict(

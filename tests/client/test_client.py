@@ -1,6 +1,6 @@
 """The Python client against a real server (SQLite and PostgreSQL): login and tokens, typed
 errors, idempotent streamed uploads, batches past a refused file, labels with versions, jobs
-followed through server-sent events, downloads."""
+followed through server-sent events, downloads, a model imported and promoted."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from client import (
     JobFailed,
     NotAuthenticated,
     NotFound,
+    Refused,
     ServerUnreachable,
     VersionConflict,
     file_sha256,
@@ -26,6 +27,7 @@ from client import (
     upload_file,
 )
 from server.schemas.scans import ScanRead
+from tests.conftest import member_checkpoint
 
 from .conftest import FAST, Live
 
@@ -244,3 +246,31 @@ def _run_next_export(server: Live, project_id: int) -> None:
                 server.run_job(queued[0].id)
                 return
             time.sleep(0.05)
+
+
+def test_an_imported_model_is_promoted_with_its_predictions(
+    server: Live, ready: ScanRead, tmp_path: Path
+) -> None:
+    files = [member_checkpoint(tmp_path / f"{i}_unet_tiny.pt", half=True) for i in range(2)]
+    bad = member_checkpoint(tmp_path / "grid.pt", grid={"step_v_deg": 2.0, "step_h_deg": 2.0})
+    with server.client() as api:
+        current = api.labels(ready.id)  # the imported ground truth: half of it stays
+        half = current.mask.copy()
+        half[: half.shape[0] // 2] = 255
+        api.save_labels(ready.id, half, base=current, message="half")
+        with pytest.raises(Refused, match="grid step_v_deg is 2.0 in the checkpoint") as err:
+            api.import_model(ready.project_id, [bad])
+        assert err.value.status == 422 and err.value.body["code"] == "checkpoint_mismatch"
+        version = api.import_model(ready.project_id, files, name="lab")
+        assert version.status.value == "candidate" and version.name == "lab"
+        before = {j.id for j in api.jobs(project_id=ready.project_id, type="predict")}
+        active = api.promote(version.id)
+        assert active.status.value == "active"
+        queued = [j for j in api.jobs(project_id=ready.project_id, type="predict")
+                  if j.id not in before]  # fmt: skip
+    # the refresh of a training's promotion: the scan people have not fully labelled
+    assert len(queued) == 1 and queued[0].payload == {
+        "project_id": ready.project_id,
+        "scan_ids": [ready.id],
+        "model_version_id": version.id,
+    }

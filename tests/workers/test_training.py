@@ -1,10 +1,15 @@
-"""The retrain loop through the queue: members as child jobs, one version, promotion, refresh."""
+"""The retrain loop through the queue: members as child jobs, one version, promotion, refresh;
+warm starts from the active version (an imported one too) where its members fit."""
 
 from __future__ import annotations
+
+from contextlib import ExitStack
+from pathlib import Path
 
 import sqlalchemy as sa
 
 from contracts.jobs import TrainPayload
+from models.checkpoint import read_checkpoint
 from server.db import (
     Job,
     JobStatus,
@@ -16,6 +21,10 @@ from server.db import (
     ReviewStatus,
     Scan,
 )
+from server.services import model_import
+from server.services import models as models_service
+from server.services.model_import import Upload
+from tests.conftest import member_checkpoint
 from workers.ensemble import load_members, score
 from workers.member_jobs import child_ids
 from workers.samples import labelled_sample
@@ -138,3 +147,60 @@ def test_time_budget_option_ends_each_member_after_the_epoch_that_spends_it(env:
     job = env.job(job_id)
     assert job.status is JobStatus.succeeded, (job.message, job.error)
     assert [env.job(i).result["epochs_run"] for i in child_ids(job)] == [1, 1]
+
+
+def import_and_promote(env: Env, tmp_path: Path) -> ModelVersion:
+    """Two float16 unet_tiny members imported through the import service, promoted with the
+    refresh (what ``POST /projects/{id}/models`` then ``POST /models/{id}/promote`` do)."""
+    paths = [member_checkpoint(tmp_path / f"{i}_unet_tiny.pt", half=True) for i in range(2)]
+    with env.ctx.db.session_factory() as session, ExitStack() as files:
+        uploads = [Upload(p.name, files.enter_context(p.open("rb"))) for p in paths]
+        version = model_import.import_model_version(
+            session, env.ctx.storage, project_id=env.project_id, uploads=uploads
+        )
+        row, job_ids = models_service.promote_and_refresh(
+            session, model_id=version.id, user_id=env.user_id
+        )
+        session.expunge(row)
+    for job_id in job_ids:
+        env.ctx.enqueue(job_id)
+    return row
+
+
+def test_a_retrain_fine_tunes_an_imported_version(env: Env, tmp_path: Path) -> None:
+    imported = import_and_promote(env, tmp_path)
+    env.drain()  # the promotion's refresh: predictions of the two scans not fully labelled
+    with env.ctx.db.session_factory() as session:
+        preds = session.scalars(
+            sa.select(Prediction.scan_id).where(Prediction.model_version_id == imported.id)
+        ).all()
+    assert len(preds) == 2
+    job_id = train(env, epochs=1, refresh=False)
+    env.drain()
+    job = env.job(job_id)
+    assert job.status is JobStatus.succeeded, (job.message, job.error)
+    plan = job.result["plan"]
+    assert plan["base_model_version_id"] == imported.id
+    assert [m["init_sha256"] for m in plan["members"]] == [
+        m["weights_sha256"] for m in imported.members
+    ]
+    for child in (env.job(i) for i in child_ids(job)):
+        assert child.result["warm_start"] and "warm start" in child.log
+        tuned = read_checkpoint(env.ctx.storage.path(child.result["weights_sha256"]))[1]
+        # the imported normalisation is kept (a member from scratch fits it to the scans)
+        assert tuned.encoder_init.startswith("warm start") and tuned.inputs.mean == [0.0] * 3
+    (_, v2) = versions(env)
+    assert v2.status is ModelStatus.active
+
+
+def test_a_base_member_of_another_fusion_is_not_a_warm_start(env: Env) -> None:
+    train(env, epochs=1, refresh=False, stack="IRZ_N3", fusion="early")
+    env.drain()
+    second = train(env, epochs=1, refresh=False, stack="IRZ_N3")  # multi-encoder fusion
+    env.drain()
+    job = env.job(second)
+    assert job.status is JobStatus.succeeded, (job.message, job.error)
+    v1, _ = versions(env)
+    assert job.result["plan"]["base_model_version_id"] == v1.id
+    assert [m["init_sha256"] for m in job.result["plan"]["members"]] == [None, None]
+    assert not any(env.job(i).result["warm_start"] for i in child_ids(job))

@@ -48,7 +48,9 @@ export async function mount(root, { id }) {
 
   const members = h("input", { id: "train-members", type: "number", min: 1, max: 32, value: 3, title: "Ensemble members" });
   const epochs = h("input", { id: "train-epochs", type: "number", min: 1, max: 10000, value: 5, title: "Epochs (a CPU worker: 2-5; early stopping ends sooner)" });
-  const baseModel = h("select", { id: "train-base", title: "Start from scratch or fine-tune a version" }, h("option", { value: "" }, "from scratch"));
+  /** The base choices before the versions: "" fine-tunes the active version (a train job's default warm start). */
+  const baseChoices = () => [h("option", { value: "" }, "fine-tune the active version"), h("option", { value: "scratch" }, "from scratch")];
+  const baseModel = h("select", { id: "train-base", title: "Fine-tune a version (members that fit start from its weights) or start from scratch" }, ...baseChoices());
   const jobsBody = h("tbody", { id: "jobs-body" });
   const modelsBody = h("tbody", { id: "models-body" });
   const form = h("form", { class: "train-form", id: "train-form", onsubmit: (/** @type {Event} */ e) => { e.preventDefault(); startTrain(); } },
@@ -125,7 +127,7 @@ export async function mount(root, { id }) {
     try {
       const list = await api.models(/** @type {api.Project} */ (project).id);
       const chosen = baseModel.value;
-      baseModel.replaceChildren(h("option", { value: "" }, "from scratch"),
+      baseModel.replaceChildren(...baseChoices(),
         ...list.map((m) => h("option", { value: m.id, selected: String(m.id) === chosen }, `fine-tune v${m.version}${m.status === "active" ? " (active)" : ""}`)));
       modelsBody.replaceChildren(...list.map((m) => h("tr", { "data-model": m.id },
         h("td", {}, `v${m.version}`), h("td", {}, m.name || "—"), h("td", {}, h("span", { class: `status ${m.status}` }, m.status)),
@@ -141,8 +143,9 @@ export async function mount(root, { id }) {
   }
 
   async function startTrain() {
+    const base = baseModel.value;
     const payload = { project_id: /** @type {api.Project} */ (project).id, members: Number(members.value), epochs: Number(epochs.value),
-      ...(baseModel.value ? { base_model_version_id: Number(baseModel.value) } : {}) };
+      ...(base === "scratch" ? { options: { warm_start: false } } : base ? { base_model_version_id: Number(base) } : {}) };
     try {
       const job = await api.submitJob({ type: "train", payload });
       toast(`Retrain queued (job ${job.id})`);
