@@ -18,7 +18,11 @@ The one ranking that both the server's review queue (a predict job) and ``sphere
    ten near-identical canopy patches do not fill the queue one after another.
 4. quotas: one scan takes at most ``max_scan_share`` and one predicted class at most
    ``max_class_share`` of the budget (pixels, or items for the queue); when quotas leave the budget
-   unspent a second pass fills it without them.
+   unspent a second pass fills it without them. The class quota also holds along the way: while
+   other classes have eligible candidates, a class already in the selection takes no region that
+   would give it more than ``max_class_share`` of what is selected so far, so the head of the
+   queue (what a curator sees first) spans the predicted classes instead of the one whose regions
+   score highest.
 
 A region's ``score`` is its adjusted score when taken, made non-increasing along the selection,
 so sorting by score anywhere (the server's queue) keeps the selection order.
@@ -196,6 +200,12 @@ def select(
             if quotas:
                 gain[used_scan[scan_of] + cost > scan_cap] = -np.inf
                 gain[used_class[klass] + cost > class_cap] = -np.inf
+                if np.isfinite(class_cap):
+                    held = used_class[klass]
+                    ahead = (held > 0) & (held + cost > params.max_class_share * (spent + cost))
+                    balanced = np.where(ahead, -np.inf, gain)
+                    if np.isfinite(balanced.max()):
+                        gain = balanced
             j = int(np.argmax(gain))
             if not np.isfinite(gain[j]):
                 break

@@ -121,6 +121,24 @@ def test_quotas_spread_the_queue_over_scans_and_classes() -> None:
     assert len(select([hot], max_items=6, params=params)) == 6
 
 
+def test_the_head_of_the_queue_spans_the_classes() -> None:
+    # class 5's regions are all far more uncertain: the total quota alone would still put eight
+    # of them first (40 % of 20); along the way no class holds more than 40 % of what is chosen
+    u = [3.0] * 12 + [0.3] * 6 + [0.25] * 6 + [0.2] * 6
+    klass = [5] * 12 + [2] * 6 + [4] * 6 + [1] * 6
+    c = _cands("s", u, [[float(i), 0.0] for i in range(len(u))], klass, k=6)
+    params = SelectionParams(diversity=0.0, class_balance=0.0, max_class_share=0.4)
+    picked = [int(c.majority[ch.index]) for ch in select([c], max_items=20, params=params)]
+    assert len(set(picked[:5])) >= 3 and picked[0] == 5
+    for n in range(2, 21):
+        held = max(picked[:n].count(k) for k in set(picked[:n]))
+        assert held <= max(1, 0.4 * n + 1e-9) or held == 1
+    assert picked.count(5) == 8  # the total quota is unchanged
+    # pixel budgets (simulate): the same along the way, in pixels
+    pix = select([c], budget=16 * 10, params=params)
+    assert len({int(c.majority[ch.index]) for ch in pix[:5]}) >= 3
+
+
 def test_queue_and_picks_from_real_stats() -> None:
     rng = np.random.default_rng(3)
     h, w, k, m = 30, 120, 4, 3
