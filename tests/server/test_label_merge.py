@@ -17,6 +17,7 @@ from server.services.label_merge import MergeConflict, apply_patch, three_way
 from server.storage import Storage
 
 from .conftest import Account, ingested
+from .label_reads import current, read_png
 
 
 def png(array: np.ndarray) -> bytes:
@@ -25,20 +26,10 @@ def png(array: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def read_png(data: bytes) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(data)))
-
-
 @pytest.fixture(scope="module")
 def scan_id(client: TestClient, curator: Account, synthetic_ply: Path) -> int:
     """An ingested scan of its own (135 x 360 grid): the tests here follow its versions."""
     return int(ingested(client, curator, synthetic_ply)["id"])  # type: ignore[arg-type]
-
-
-def current(client: TestClient, who: Account, sid: int) -> tuple[np.ndarray, int]:
-    r = client.get(f"/api/v1/scans/{sid}/labels", headers=who.headers)
-    assert r.status_code == 200
-    return read_png(r.content), int(r.headers["x-label-version"])
 
 
 def put(
@@ -79,11 +70,6 @@ def patch(
         data={"row0": str(row0), "col0": str(col0), "tool": "brush"},
         headers={**who.headers, "If-Match": str(base)},
     )
-
-
-def verified_now(client: TestClient, who: Account, sid: int) -> np.ndarray:
-    url = f"/api/v1/scans/{sid}/labels/verified.png"
-    return read_png(client.get(url, headers=who.headers).content)
 
 
 def test_three_way_keeps_both_sides_and_names_real_conflicts() -> None:

@@ -4,7 +4,6 @@ that says what is wrong; on SQLite and PostgreSQL."""
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import Any
 
@@ -12,33 +11,18 @@ import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from PIL import Image
 
 from server.schemas.labels import MAX_PIXELS
 from server.services.label_merge import apply_pixels, check_unique, pixel_index
 
 from .conftest import Account, ingested, new_project, upload
-
-
-def read_png(data: bytes) -> np.ndarray:
-    return np.asarray(Image.open(io.BytesIO(data)))
+from .label_reads import current, verified_now
 
 
 @pytest.fixture(scope="module")
 def scan_id(client: TestClient, curator: Account, synthetic_ply: Path) -> int:
     """An ingested scan of its own (135 x 360 grid): the tests here follow its versions."""
     return int(ingested(client, curator, synthetic_ply)["id"])  # type: ignore[arg-type]
-
-
-def current(client: TestClient, who: Account, sid: int) -> tuple[np.ndarray, int]:
-    r = client.get(f"/api/v1/scans/{sid}/labels", headers=who.headers)
-    assert r.status_code == 200
-    return read_png(r.content), int(r.headers["x-label-version"])
-
-
-def verified_now(client: TestClient, who: Account, sid: int) -> np.ndarray:
-    r = client.get(f"/api/v1/scans/{sid}/labels/verified.png", headers=who.headers)
-    return read_png(r.content) > 0
 
 
 def pixels(
