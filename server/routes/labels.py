@@ -9,7 +9,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, File, Form, Header, Query, Response, UploadFile
 from sqlalchemy.orm import Session
 
-from ..db import LabelSource, Scan
+from ..db import LabelSource, LabelVersion, Scan, User
 from ..deps import ScanMember, SessionDep, StorageDep
 from ..errors import PROBLEM_RESPONSES, Problem, Responses
 from ..schemas.ids import MAX_ID
@@ -17,6 +17,7 @@ from ..schemas.labels import AcceptRequest, LabelVersionRead, PixelSave, RevertR
 from ..services import label_files as files
 from ..services import labels as service
 from ..services import scans as scans_service
+from ..storage import Storage
 from .caching import file_response, not_modified
 from .params import PathId
 
@@ -112,6 +113,36 @@ def _save_target(
     return base, scan, shape
 
 
+def _save_compact(
+    session: Session,
+    storage: Storage,
+    scan: Scan,
+    base: int,
+    edited: service.Patched,
+    *,
+    user: User,
+    source: LabelSource,
+    message: str,
+    edit: service.Edit | None,
+    merge: bool,
+) -> LabelVersion:
+    """Save what a compact body (a region or a pixel list) means over version ``base``."""
+    return service.save_version(
+        session,
+        storage,
+        scan=scan,
+        base_version=base,
+        mask=edited.mask,
+        verified=edited.verified,
+        author_id=user.id,
+        source=source,
+        message=message,
+        edit=edit,
+        merge=merge,
+        base=edited.base,
+    )
+
+
 @router.put("", response_model=LabelVersionRead, responses=SAVE_ERRORS)
 def save_mask(
     scan_id: PathId,
@@ -205,20 +236,10 @@ def save_patch(
         col0=col0,
         verified_patch=None if ver is None else ver > 0,
     )
-    row = service.save_version(
-        session,
-        storage,
-        scan=scan,
-        base_version=base,
-        mask=edited.mask,
-        verified=edited.verified,
-        author_id=user.id,
-        source=source,
-        message=message,
-        edit=_edit(tool, active_seconds),
-        merge=merge,
-        base=edited.base,
-    )
+    row = _save_compact(
+        session, storage, scan, base, edited, user=user, source=source, message=message,
+        edit=_edit(tool, active_seconds), merge=merge,
+    )  # fmt: skip
     return _with_etag(response, row, based_on=base)
 
 
@@ -238,20 +259,10 @@ def save_pixels(
     saved (and merged onto a newer head) as ``PUT`` would."""
     base, scan, _ = _save_target(session, scan_id, if_match, body.merge)
     edited = service.with_pixels(session, storage, scan=scan, base_version=base, body=body)
-    row = service.save_version(
-        session,
-        storage,
-        scan=scan,
-        base_version=base,
-        mask=edited.mask,
-        verified=edited.verified,
-        author_id=user.id,
-        source=body.source,
-        message=body.message,
-        edit=_edit(body.tool, body.active_seconds),
-        merge=body.merge,
-        base=edited.base,
-    )
+    row = _save_compact(
+        session, storage, scan, base, edited, user=user, source=body.source,
+        message=body.message, edit=_edit(body.tool, body.active_seconds), merge=body.merge,
+    )  # fmt: skip
     return _with_etag(response, row, based_on=base)
 
 
