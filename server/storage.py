@@ -247,14 +247,19 @@ class Storage:
         return np.load(self.path(sha256), mmap_mode="r" if mmap else None, allow_pickle=False)
 
     # -- derived cache -----------------------------------------------------------------------
-    def cache_path(self, key: str) -> Path:
-        if not _CACHE_KEY.match(key) or key.startswith("."):
-            raise ValueError(f"bad cache key {key!r}")
-        return self.cache_dir / key
+    def cache_path(self, key: str, folder: str | None = None) -> Path:
+        """The cache file ``key``, in the cache's subfolder ``folder`` if given (a group that is
+        listed on its own, e.g. one scan's presence heartbeats)."""
+        for part in (key,) if folder is None else (folder, key):
+            if not _CACHE_KEY.match(part) or part.startswith("."):
+                raise ValueError(f"bad cache key {part!r}")
+        return self.cache_dir / key if folder is None else self.cache_dir / folder / key
 
-    def put_cache(self, key: str, data: bytes) -> Path:
+    def put_cache(self, key: str, data: bytes, folder: str | None = None) -> Path:
         """Write a derived file atomically (no fsync: a lost cache entry is only re-rendered)."""
-        target = self.cache_path(key)
+        target = self.cache_path(key, folder)
+        if folder is not None:
+            target.parent.mkdir(exist_ok=True)
         fd, name = tempfile.mkstemp(dir=self.tmp_dir, prefix="cache-")
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)

@@ -10,11 +10,8 @@ the streams' polls (``present``) from listing the cache's rendered layers. A hea
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 from ..storage import Storage
 
@@ -30,8 +27,8 @@ class Present:
     seen_s: float  # seconds since the last heartbeat
 
 
-def _folder(storage: Storage, scan_id: int) -> Path:
-    return storage.cache_dir / f"presence-{scan_id}"
+def _folder(scan_id: int) -> str:
+    return f"presence-{scan_id}"
 
 
 def beat(
@@ -40,23 +37,18 @@ def beat(
     """Record that ``user`` has the scan open (``painted_s_ago``: since their last edit)."""
     painting = painted_s_ago is not None and painted_s_ago <= PAINTING_S
     body = {"user_id": user_id, "user": user, "painting": painting, "at": time.time()}
-    folder = _folder(storage, scan_id)
-    folder.mkdir(exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=storage.tmp_dir, prefix="presence-")
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(json.dumps(body).encode())
-    os.replace(name, folder / f"{user_id}.json")  # atomic: a reader sees the old or the new
+    storage.put_cache(f"{user_id}.json", json.dumps(body).encode(), folder=_folder(scan_id))
 
 
 def leave(storage: Storage, *, scan_id: int, user_id: int) -> None:
-    (_folder(storage, scan_id) / f"{user_id}.json").unlink(missing_ok=True)
+    storage.cache_path(f"{user_id}.json", _folder(scan_id)).unlink(missing_ok=True)
 
 
 def present(storage: Storage, *, scan_id: int, now: float | None = None) -> list[Present]:
     """Everyone whose heartbeat for the scan is younger than ``STALE_S``, painting first."""
     now = time.time() if now is None else now
     out = []
-    for path in _folder(storage, scan_id).glob("*.json"):
+    for path in (storage.cache_dir / _folder(scan_id)).glob("*.json"):
         try:
             body = json.loads(path.read_text())
         except (OSError, ValueError):  # removed or being replaced meanwhile
