@@ -7,7 +7,7 @@ import asyncio
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Body, Request, Response, status
+from fastapi import APIRouter, Body, Query, Request, Response, status
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
@@ -20,6 +20,8 @@ from .params import PathId
 
 router = APIRouter(prefix="/scans/{scan_id}/presence", tags=["labels"], responses=PROBLEM_RESPONSES)
 NOT_FOUND: Responses = {404: {"model": Problem, "description": "unknown scan"}}
+ViewId = Annotated[str, Field(pattern=r"^[0-9A-Za-z_-]{8,64}$")]
+VIEW_DOC = "this open view's own random id: once it has left, its late heartbeats are refused"
 
 
 class Heartbeat(BaseModel):
@@ -27,6 +29,7 @@ class Heartbeat(BaseModel):
     painted_s_ago: Annotated[float, Field(ge=0, le=10**9)] | None = Field(
         None, description="seconds since this view's last edit; none yet: null"
     )
+    view: ViewId | None = Field(None, description=VIEW_DOC)
 
 
 class PresentRead(BaseModel):
@@ -56,16 +59,26 @@ def heartbeat(
     """I have the scan open (send every few seconds); answers with the others who do."""
     scans_service.get_scan(session, scan_id=scan_id)
     service.beat(
-        storage, scan_id=scan_id, user_id=user.id, user=user.name, painted_s_ago=body.painted_s_ago
+        storage,
+        scan_id=scan_id,
+        user_id=user.id,
+        user=user.name,
+        painted_s_ago=body.painted_s_ago,
+        view=body.view,
     )
     others = [p for p in service.present(storage, scan_id=scan_id) if p.user_id != user.id]
     return [PresentRead(**vars(p)) for p in others]
 
 
 @router.delete("", status_code=status.HTTP_204_NO_CONTENT, responses=NOT_FOUND)
-def leave(scan_id: PathId, user: ScanMember, storage: StorageDep) -> Response:
+def leave(
+    scan_id: PathId,
+    user: ScanMember,
+    storage: StorageDep,
+    view: Annotated[ViewId | None, Query(description=VIEW_DOC)] = None,
+) -> Response:
     """I closed the scan."""
-    service.leave(storage, scan_id=scan_id, user_id=user.id)
+    service.leave(storage, scan_id=scan_id, user_id=user.id, view=view)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 

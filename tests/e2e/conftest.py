@@ -368,3 +368,18 @@ def login(context: Any, server: LiveServer, user: str) -> Any:
 def screenshot(page: Any, name: str) -> None:
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SCREENSHOTS / name))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    """A failing browser test's report carries the tail of the live server's log (warnings and
+    tracebacks of requests the page made), which CI shows with the failure."""
+    outcome = yield
+    report = outcome.get_result()
+    server = getattr(item, "funcargs", {}).get("live_server") or getattr(
+        getattr(item, "funcargs", {}).get("seeded"), "server", None
+    )
+    if report.failed and server is not None:
+        log = server.data_dir / "server.log"
+        if log.exists():
+            report.sections.append(("live server log (tail)", log.read_text()[-4000:]))

@@ -20,6 +20,16 @@ def _open(page: Any, seeded: Seeded, every_ms: int) -> None:
     page.wait_for_function("window.__annotate !== undefined")
 
 
+def wait_alone(page: Any, seeded: Seeded, user: str) -> None:
+    """Wait until ``page``'s presence chip is hidden; failing, say what it and the server show."""
+    try:
+        page.wait_for_selector("#presence[hidden]", state="attached", timeout=10_000)
+    except Exception as e:
+        _, _, body = seeded.api(user, "GET", f"/scans/{seeded.scan['id']}/presence")
+        shown = page.inner_text("#presence")
+        raise AssertionError(f"chip still shows {shown!r}; the server: {body.decode()}") from e
+
+
 def test_others_painting_shows_within_seconds(seeded: Seeded, browser: Any) -> None:
     mine_ctx = browser.new_context(viewport=VIEW)
     theirs_ctx = browser.new_context(viewport=VIEW)
@@ -35,7 +45,11 @@ def test_others_painting_shows_within_seconds(seeded: Seeded, browser: Any) -> N
     assert "bob (painting)" in mine.inner_text("#presence")
     theirs.goto(f"{seeded.server.url}/#/projects")  # leaves the annotate view
     theirs.wait_for_selector("#view[data-view=projects]")
-    mine.wait_for_selector("#presence[hidden]", state="attached", timeout=10_000)
+    wait_alone(mine, seeded, "ana")
+    theirs.goto(f"{seeded.server.url}/#/scan/{seeded.scan['id']}")
+    mine.wait_for_selector("#presence:not([hidden]) [data-user=bob]", timeout=10_000)
+    theirs.close()  # the tab, not the view: its pagehide says it left
+    wait_alone(mine, seeded, "ana")
     mine_ctx.close()
     theirs_ctx.close()
 
@@ -60,6 +74,6 @@ def test_without_the_stream_the_heartbeats_answer(seeded: Seeded, browser: Any) 
     mine.wait_for_selector("#presence [data-user=bob].painting", timeout=10_000)
     assert refused  # it did try the stream
     theirs.goto(f"{seeded.server.url}/#/projects")
-    mine.wait_for_selector("#presence[hidden]", state="attached", timeout=10_000)
+    wait_alone(mine, seeded, "ana")
     mine_ctx.close()
     theirs_ctx.close()

@@ -47,6 +47,34 @@ def test_who_has_the_scan_open_and_who_paints(
     assert r.status_code == 404
 
 
+def test_a_heartbeat_landing_after_its_views_leave_is_refused(
+    client: TestClient, annotator: Account, curator: Account, synthetic_ply: Path
+) -> None:
+    """A heartbeat sent just before the view closed may reach the server after the DELETE: it
+    must not bring the person back for 30 s. Another view of the same person still beats."""
+    sid = int(ingested(client, curator, synthetic_ply)["id"])  # type: ignore[arg-type]
+    url = f"/api/v1/scans/{sid}/presence"
+    view = {"view": "tab-one-0123"}
+    assert client.put(url, json=view, headers=annotator.headers).status_code == 200
+    assert client.delete(url, params=view, headers=annotator.headers).status_code == 204
+    r = client.put(url, json={"painted_s_ago": 0.1, **view}, headers=annotator.headers)
+    assert r.status_code == 200
+    assert client.get(url, headers=curator.headers).json() == []
+    other = {"view": "tab-two-4567"}
+    assert client.put(url, json=other, headers=annotator.headers).status_code == 200
+    assert [p["user"] for p in client.get(url, headers=curator.headers).json()] == [annotator.name]
+    storage = client.app.state.storage  # type: ignore[attr-defined]
+    marker = storage.cache_path("left-tab-one-0123", f"presence-{sid}")
+    os.utime(marker, (time.time() - 3600,) * 2)  # a marker long past any heartbeat in flight
+    assert client.delete(url, params=other, headers=annotator.headers).status_code == 204
+    assert not marker.exists()  # pruned by the next leave
+    for bad in ("short", "has space in it", "x" * 65):
+        r = client.delete(url, params={"view": bad}, headers=annotator.headers)
+        assert r.status_code == 422
+        r = client.put(url, json={"view": bad}, headers=annotator.headers)
+        assert r.status_code == 422
+
+
 def messages(r: httpx.Response) -> Iterator[tuple[str, object]]:
     """An open event stream's messages as they arrive: (event name, parsed data) for events,
     (":", text) for comments."""

@@ -27,7 +27,7 @@ export async function mount(root, { id, query }) {
   wire(ctl);
   ctl.start(t0, draft);
 
-  const onLeave = () => ctl.session.close();
+  const onLeave = () => { ctl.session.close(); ctl.presence.stop(); };  // a closed tab has left
   window.addEventListener("pagehide", onLeave);
   return {
     unmount: () => {
