@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from contracts.jobs import DEFAULT_MEMBERS
+from contracts.members import DEFAULT_MEMBERS
 from spherelabel.progress import cli_bar
 
 DEFAULT_SCANS = 12

@@ -13,6 +13,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from .members import MemberName
+
 MAX_ID = 2**31 - 1
 """Row ids fit a 32-bit INTEGER column on every backend: an absurd id is a 422, not an overflow."""
 Id = Annotated[int, Field(ge=1, le=MAX_ID)]
@@ -43,21 +45,6 @@ class JobStatus(enum.StrEnum):
         return self in {JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled}
 
 
-MemberName = Literal[
-    "unetpp_r34",
-    "deeplabv3p_effb3",
-    "segformer_mitb1",
-    "unet_r18",
-    "deeplabv3p_mnv2",
-    "segformer_mitb0",
-    "unet_tiny",
-]
-"""The ensemble members a train job may name: ``models.registry``'s names (the server imports no
-``models``; tests/server/test_validation_at_door.py keeps the two equal)."""
-
-DEFAULT_MEMBERS: tuple[MemberName, ...] = ("unet_r18", "deeplabv3p_mnv2", "segformer_mitb0")
-"""The demo-size ensemble (U-Net, DeepLabV3+, SegFormer): what a train job cycles through when it
-names no members, the CLI's and the retrain policy's default."""
 DEFAULT_STACK = "IRZ_N3_CAP"
 """The feature stack a first training uses when the job names none."""
 

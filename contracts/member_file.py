@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from spherelabel.errors import ConfigError
 
-from .jobs import MemberName
+from .members import MemberName
 
 FORMAT: Literal["spherelabel-member/1"] = "spherelabel-member/1"
 MAX_PICKLE_BYTES = 64 * 2**20

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from contracts.jobs import DEFAULT_MEMBERS
+from contracts.members import DEFAULT_MEMBERS
 from spherelabel.errors import ConfigError
 
 from .registry import member_names, parse_member_list

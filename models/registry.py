@@ -2,7 +2,7 @@
 
 The paper's ensemble is UNet++/ResNet-34, DeepLabV3+/EfficientNet-B3 and SegFormer/MiT-B1
 (``PAPER_ENSEMBLE``). Smaller members train on a CPU for the demo and the tests (with lighter
-decoders; ``unet_tiny``); the default ensemble is ``contracts.jobs.DEFAULT_MEMBERS``. A member's
+decoders; ``unet_tiny``); the default ensemble is ``contracts.members.DEFAULT_MEMBERS``. A member's
 name plus its build options (channels, classes, fusion) is all a checkpoint needs to rebuild it,
 as in smp's model zoo (so a checkpoint saved before a member's definition changed no longer
 loads).

@@ -408,10 +408,12 @@ def label_mask(projection: Projection, labels: np.ndarray) -> np.ndarray:
     return mask
 
 
-def density_map(projection: Projection, params: MapParams = MapParams()) -> np.ndarray:  # noqa: B008
-    """(H, W) float32 log(1 + points per pixel), stretched to [floor, 1]; 0 where no point."""
-    flat = projection.density.reshape(-1)
+def density_map(counts: np.ndarray, params: MapParams = MapParams()) -> np.ndarray:  # noqa: B008
+    """(H, W) float32 log(1 + points per pixel), stretched to [floor, 1]; 0 where no point.
+
+    ``counts``: (H, W) integer points per pixel (``Projection.density``, density.npy)."""
+    flat = np.asarray(counts).reshape(-1)
     idx = np.flatnonzero(flat > 0)
     out = np.zeros(flat.shape, dtype=np.float32)
     out[idx] = stretch(np.log1p(flat[idx].astype(np.float64)), params, "density", [])
-    return out.reshape(projection.density.shape)
+    return out.reshape(np.shape(counts))

@@ -96,12 +96,28 @@ def _save_json(path: Path, data: dict[str, Any]) -> None:
         fh.write(json.dumps(data, indent=2).encode("utf-8"))
 
 
-def _stack_image(cube: FeatureCube, name: str) -> np.ndarray:
-    return render_stack(cube.stack(name), cube.valid, normalise=resolve(name).is_raw)
+def preview_names(manifest: dict[str, Any]) -> list[str]:
+    """The previews of a cube with this manifest (labels aside): each stack, each channel, and
+    density (from the point counts, whether or not the cube holds a density channel)."""
+    channels = (c for c in manifest["channels"] if c != "density")
+    return [*manifest["stacks"], *channels, "density"]
 
 
-def _density_image(cube: FeatureCube, projection: Projection) -> np.ndarray:
-    return map_indices(density_map(projection), cube.valid)
+def preview_image(
+    cube: FeatureCube, name: str, counts: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The preview ``name`` and its palette: a stack as RGB panels ((k·H, W, 3) uint8, no
+    palette), a channel as (H, W) uint8 indices into plasma; "density" from the (H, W) integer
+    points per pixel ``counts`` (density.npy), log-stretched."""
+    if name in cube.manifest["stacks"]:
+        return render_stack(cube.stack(name), cube.valid, normalise=resolve(name).is_raw), None
+    if name == "density":
+        if counts is None:
+            raise ConfigError("the density preview needs the points per pixel")
+        values = density_map(counts)
+    else:
+        values = cube.channel(name)
+    return map_indices(values, cube.valid), colormap_lut("plasma")
 
 
 def write_previews(
@@ -112,24 +128,23 @@ def write_previews(
     labels: np.ndarray | None = None,
     palette: np.ndarray | None = None,
 ) -> list[str]:
-    """PNG previews: each stack as RGB panels, each channel with plasma, density, labels.
+    """PNG previews (``preview_image``: each stack, each channel, density) and the labels.
 
     Rendered and encoded on a few threads (numpy and PIL's encoder release the GIL): a 1 M-point
-    scan has ~35 previews, about a second of one core."""
+    scan has ~35 previews, about a second of one core. A server renders them on demand instead
+    (``server.services.layers``), so ingest writes none."""
     folder.mkdir(parents=True, exist_ok=True)
-    plasma = colormap_lut("plasma")
-    jobs: list[tuple[str, Callable[[], np.ndarray], np.ndarray | None]] = []
-    for name in cube.manifest["stacks"]:
-        jobs.append((name, partial(_stack_image, cube, name), None))
-    for name in (c for c in cube.channels if c != "density"):  # the density map has its own
-        jobs.append((name, partial(map_indices, cube.channel(name), cube.valid), plasma))
-    jobs.append(("density", partial(_density_image, cube, projection), plasma))
+    jobs: list[tuple[str, Callable[[], tuple[np.ndarray, np.ndarray | None]]]] = [
+        (name, partial(preview_image, cube, name, projection.density))
+        for name in preview_names(cube.manifest)
+    ]
     if labels is not None and palette is not None:
-        jobs.append((LABELS.removesuffix(".png"), partial(render_labels, labels, palette), None))
+        jobs.append((LABELS.removesuffix(".png"), lambda: (render_labels(labels, palette), None)))
 
-    def write(job: tuple[str, Callable[[], np.ndarray], np.ndarray | None]) -> str:
-        name, render, lut = job
-        write_png(folder / f"{name}.png", render(), palette=lut)
+    def write(job: tuple[str, Callable[[], tuple[np.ndarray, np.ndarray | None]]]) -> str:
+        name, render = job
+        image, lut = render()
+        write_png(folder / f"{name}.png", image, palette=lut)
         return f"{name}.png"
 
     with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:

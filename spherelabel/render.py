@@ -123,16 +123,16 @@ def render_uncertainty(
     return render_map(values, valid, cmap=cmap, vmin=0.0, vmax=vmax)
 
 
-def write_png(path: str | Path, image: np.ndarray, *, palette: np.ndarray | None = None) -> Path:
-    """Write an (H, W, 3) or (H, W) uint8 image as PNG atomically (temp file + rename).
+def encode_png(image: np.ndarray, *, palette: np.ndarray | None = None) -> bytes:
+    """An (H, W, 3) or (H, W) uint8 image as PNG bytes, fast rather than small.
 
     With a (256, 3) uint8 ``palette`` an (H, W) image is stored as palette indices (8-bit
     colour PNG); without, an (H, W) image is greyscale (e.g. a mask of class ids).
     """
+    import io
+
     from PIL import Image
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
         raise ConfigError(f"a PNG needs (H, W[, 3]) uint8, got {image.shape} {image.dtype}")
     img = Image.fromarray(np.ascontiguousarray(image))
@@ -141,8 +141,18 @@ def write_png(path: str | Path, image: np.ndarray, *, palette: np.ndarray | None
             raise ConfigError("a palette PNG needs an (H, W) index image")
         img = img.convert("P")
         img.putpalette(np.asarray(palette, dtype=np.uint8).reshape(-1).tolist())
+    buf = io.BytesIO()
+    img.save(buf, format="PNG", compress_level=1)  # previews: speed over size
+    return buf.getvalue()
+
+
+def write_png(path: str | Path, image: np.ndarray, *, palette: np.ndarray | None = None) -> Path:
+    """Write ``encode_png(image, palette=palette)`` to ``path`` atomically (temp file + rename)."""
+    data = encode_png(image, palette=palette)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(path) as fh:
-        img.save(fh, format="PNG", compress_level=1)  # previews: speed over size
+        fh.write(data)
     return path
 
 

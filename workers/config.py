@@ -14,7 +14,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from contracts.jobs import DEFAULT_MEMBERS
+from contracts.members import DEFAULT_MEMBERS
 from spherelabel.review import ReviewParams
 
 WorkerType = Literal["process", "thread"]

@@ -6,8 +6,8 @@ Each task claims the row and runs the job type's body in the common runtime (``j
 exactly one worker runs it.
 
 =========  =======================================================================
-ingest     pose, projection, features, cube, previews; then a predict job when the project
-           has an active model (``ingest``)
+ingest     pose, projection, features, cube (previews: the server renders them on demand); then
+           a predict job when the project has an active model (``ingest``)
 features   the same with the job's FeatureParams overrides
 train      plan + one child job per member (``workers.training``), then the join
 predict    predictions, pseudo-labels, uncertainty, review items (``predicting``)

@@ -256,6 +256,7 @@ def _process_in(work: Path, storage: Storage, inputs: _Inputs, progress: Progres
         projection,
         labels=gt,
         palette=schema.palette(),
+        previews=False,  # the server renders each preview on its first request
         point_features=features,
     )
     progress(0.92, "storing artefacts")

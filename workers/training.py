@@ -33,12 +33,12 @@ from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
 from contracts.jobs import (
-    DEFAULT_MEMBERS,
     DEFAULT_STACK,
     MemberPayload,
     TrainOptions,
     TrainPayload,
 )
+from contracts.members import DEFAULT_MEMBERS
 from contracts.queue import queued_job_ids
 from contracts.train import MemberPlan, ScanRef, TrainParams, TrainPlan
 from models.dataset import ScanSample

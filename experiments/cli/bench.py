@@ -8,7 +8,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from contracts.jobs import DEFAULT_MEMBERS
+from contracts.members import DEFAULT_MEMBERS
 from spherelabel.cli.synth import positive_int
 
 DEFAULT_LAZ = Path("../shared/data/tls/rtls_riegl_vz400i_single_scan.laz")

@@ -22,7 +22,18 @@ from PIL import Image
 from sqlalchemy.orm import Session
 
 from spherelabel.errors import ConfigError
-from spherelabel.projected import CUBE, DENSITY, LABELS, MANIFEST, RANGE, WINNER
+from spherelabel.maps import FeatureCube
+from spherelabel.projected import (
+    CUBE,
+    DENSITY,
+    LABELS,
+    MANIFEST,
+    RANGE,
+    WINNER,
+    preview_image,
+    preview_names,
+)
+from spherelabel.render import encode_png, render_labels, render_map, render_uncertainty
 from spherelabel.stacks import resolve
 
 from ..db import Scan
@@ -166,10 +177,14 @@ def layer(
         preview = blobs.get(f"previews/{canonical}.png")
         if preview is None and name == "ground_truth":
             preview = blobs.get(f"previews/{LABELS}")
-        if preview is not None:
+        if preview is not None:  # written by the ingest of an earlier version
             return Served(storage.path(preview), f'"{preview[:32]}"', media)
         if name == "range_m" and RANGE in blobs:
             return _render_map(storage, blobs[RANGE], blobs.get(WINNER), "viridis")
+        if name == "ground_truth" and LABELS in blobs:
+            return _ground_truth_png(storage, scan, blobs[LABELS])
+        if canonical in preview_names(man) and CUBE in blobs:
+            return _preview(storage, blobs, man, canonical)
         raise NotFound(f"scan {scan.id} has no PNG layer {name!r}", hint="GET …/layers lists them")
     if name in MAPS and MAPS[name] in blobs:
         sha = blobs[MAPS[name]]
@@ -195,20 +210,51 @@ def thumbnail(session: Session, storage: Storage, *, scan: Scan, width: int) -> 
     labels_service.require_ready(scan)
     arts = artefacts_service.scan_blobs(session, scan_id=scan.id)
     man = manifest(storage, arts)
-    names = [f"previews/{s}.png" for s in man["stacks"]] + [
-        f"previews/{c}.png" for c in man["channels"]
-    ]
-    preview = next((arts[n] for n in names if n in arts), None)
-    if preview is None:
+    names = [*man["stacks"], *man["channels"]]
+    stored = next((arts[f"previews/{n}.png"] for n in names if f"previews/{n}.png" in arts), None)
+    if stored is not None:
+        source = Served(storage.path(stored), f'"{stored}"', "image/png")
+    elif names and CUBE in arts:
+        source = _preview(storage, arts, man, names[0])
+    else:
         raise NotFound(f"scan {scan.id} has no preview to make a thumbnail of")
 
     def make() -> bytes:
-        with Image.open(storage.path(preview)) as img:
+        with Image.open(source.path) as img:
             rgb = img.convert("RGB")
         height = max(1, round(rgb.height * width / rgb.width))
         return _png(np.asarray(rgb.resize((width, height), Image.Resampling.BOX)))
 
-    return _cached(storage, _etag(preview, "thumb", str(width)), "image/png", make)
+    return _cached(storage, _etag(source.etag, "thumb", str(width)), "image/png", make)
+
+
+def _cube_view(storage: Storage, blobs: dict[str, str], man: dict[str, Any]) -> FeatureCube:
+    """The scan's feature cube, memory-mapped (a preview reads only its channels' pages)."""
+    data = storage.load_array(blobs[CUBE]) if CUBE in blobs else np.empty((0, 0, 0), np.float32)
+    valid = artefacts_service.valid_mask(storage, blobs.get(WINNER), data.shape[1:])
+    return FeatureCube(data=data, channels=list(man["channels"]), valid=valid, manifest=man)
+
+
+def _preview(storage: Storage, blobs: dict[str, str], man: dict[str, Any], name: str) -> Served:
+    """A stack or channel preview (``spherelabel.projected.preview_image``), rendered from the
+    cube on the first request and kept in the cache: ingest writes no previews."""
+
+    def make() -> bytes:
+        counts = storage.load_array(blobs[DENSITY]) if DENSITY in blobs else None
+        image, palette = preview_image(_cube_view(storage, blobs, man), name, counts)
+        return encode_png(image, palette=palette)
+
+    return _cached(storage, _etag(blobs[CUBE], "preview", name), "image/png", make)
+
+
+def _ground_truth_png(storage: Storage, scan: Scan, labels_sha: str) -> Served:
+    """The ground-truth mask in the project's class colours, rendered on the first request."""
+
+    def make() -> bytes:
+        schema = projects_service.class_schema(scan.project)
+        return _png(render_labels(_read_png(storage, labels_sha), schema.palette()))
+
+    return _cached(storage, _etag(labels_sha, "ground_truth"), "image/png", make)
 
 
 def _read_png(storage: Storage, sha256: str) -> np.ndarray:
@@ -217,8 +263,6 @@ def _read_png(storage: Storage, sha256: str) -> np.ndarray:
 
 
 def _render_map(storage: Storage, sha256: str, winner: str | None, cmap: str) -> Served:
-    from spherelabel.render import render_map
-
     def make() -> bytes:
         values = np.asarray(storage.load_array(sha256))
         valid = artefacts_service.valid_mask(storage, winner, values.shape)
@@ -235,8 +279,6 @@ def _prediction_layer(
     fmt: str,
     model_version_id: int | None,
 ) -> Served:
-    from spherelabel.render import render_labels, render_map, render_uncertainty
-
     pred = predictions_service.find_prediction(
         session, scan=scan, model_version_id=model_version_id
     )

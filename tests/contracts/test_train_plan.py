@@ -8,7 +8,8 @@ import json
 import pytest
 from pydantic import ValidationError
 
-from contracts.jobs import DEFAULT_MEMBERS, MemberName, TrainOptions, TrainPayload
+from contracts.jobs import TrainOptions, TrainPayload
+from contracts.members import DEFAULT_MEMBERS, MemberName
 from contracts.train import MemberPlan, ScanRef, TrainParams, TrainPlan
 
 

@@ -9,7 +9,7 @@ import huggingface_hub.constants
 import pytest
 import torch
 
-from contracts.jobs import DEFAULT_MEMBERS
+from contracts.members import DEFAULT_MEMBERS
 from models.fusion import MultiEncoder
 from models.members import MemberConfig, build_member, encoder_state
 from models.registry import PAPER_ENSEMBLE, member_names, parse_member_list

@@ -252,6 +252,51 @@ def test_layers_png_npy_etag(
     )
 
 
+def test_previews_are_rendered_on_demand_from_the_cube(
+    client: TestClient, annotator: Account, ready_scan: dict[str, object]
+) -> None:
+    """Ingest stores no previews; each layer PNG is rendered from the stored cube on its first
+    request, as ``spherelabel project`` would have written it, then served from the cache."""
+    from server.services import artefacts as artefacts_service
+    from spherelabel.maps import density_map
+    from spherelabel.render import colormap_lut, map_indices
+
+    sid = int(ready_scan["id"])  # type: ignore[arg-type]
+    h, w = int(ready_scan["height"]), int(ready_scan["width"])  # type: ignore[arg-type]
+    state = client.app.state  # type: ignore[attr-defined]
+    with state.db.session_factory() as session:
+        blobs = artefacts_service.scan_blobs(session, scan_id=sid)
+    assert not [name for name in blobs if name.startswith("previews/")]
+    cube = state.storage.load_array(blobs["cube.npy"])
+    valid = state.storage.load_array(blobs["winner.npy"]) >= 0
+    manifest = client.get(f"/api/v1/scans/{sid}/layers", headers=annotator.headers).json()
+    base = f"/api/v1/scans/{sid}/layers"
+    plasma = colormap_lut("plasma")
+
+    def shown(name: str) -> np.ndarray:
+        r = client.get(f"{base}/{name}.png", headers=annotator.headers)
+        assert r.status_code == 200 and r.headers["content-type"] == "image/png", r.text
+        return np.asarray(Image.open(io.BytesIO(r.content)).convert("RGB"))
+
+    channels = [layer["name"] for layer in manifest if layer["kind"] == "channel"]
+    k = channels.index("intensity")
+    assert np.array_equal(shown("intensity"), plasma[map_indices(cube[k], valid)])
+    counts = state.storage.load_array(blobs["density.npy"])
+    assert np.array_equal(shown("density"), plasma[map_indices(density_map(counts), valid)])
+    for stack in (layer for layer in manifest if layer["kind"] == "stack"):
+        groups = len(stack["channels"]) // 3  # a stack: one RGB panel per group
+        assert shown(stack["name"]).shape == (groups * h, w, 3)
+    truth = shown("ground_truth")
+    assert truth.shape == (h, w, 3) and truth[valid].any()
+    first = client.get(f"{base}/CAP.png", headers=annotator.headers)
+    for path in state.storage.cache_dir.glob("*.png"):  # the cache may be emptied at any time
+        path.unlink()
+    again = client.get(f"{base}/CAP.png", headers=annotator.headers)
+    assert again.headers["etag"] == first.headers["etag"] and again.content == first.content
+    r = client.get(f"/api/v1/scans/{sid}/thumbnail.png?width=90", headers=annotator.headers)
+    assert r.status_code == 200 and read_png(r.content).shape[1] == 90
+
+
 def test_prediction_layers_and_accepting_the_pseudo_label(
     client: TestClient, annotator: Account, curator: Account, ready_scan: dict[str, object]
 ) -> None:

@@ -290,7 +290,7 @@ def test_label_mask_keeps_void_and_unlabelled(
 
 def test_density_map(scene: tuple[Scan, Projection, PointFeatures]) -> None:
     _, proj, _ = scene
-    dens = density_map(proj)
+    dens = density_map(proj.density)
     assert np.all(dens[proj.density == 0] == 0)
     assert dens[proj.density > 0].min() >= 0.01 - 1e-6 and dens.max() <= 1.0
 
