@@ -43,14 +43,15 @@ def test_a_deleted_scans_blobs_go_the_others_stay(
     client: TestClient,
     curator: Account,
     database: Database,
-    synthetic_ply: Path,
     tmp_path: Path,
 ) -> None:
     from spherelabel.io import write_scan
 
-    other = tmp_path / "other.ply"
+    # scans of their own: content-addressed blobs of a file another test ingested are shared
+    mine, other = tmp_path / "mine.ply", tmp_path / "other.ply"
+    write_scan(toy_scan(seed=8), mine)
     write_scan(toy_scan(seed=7), other)  # other noise: none of its blobs equal the first's
-    gone, kept = ingested(client, curator, synthetic_ply), ingested(client, curator, other)
+    gone, kept = ingested(client, curator, mine), ingested(client, curator, other)
     storage: Storage = client.app.state.storage  # type: ignore[attr-defined]
     gone_blobs = _scan_blobs(database, int(gone["id"]))  # type: ignore[call-overload]
     kept_blobs = _scan_blobs(database, int(kept["id"]))  # type: ignore[call-overload]
