@@ -33,7 +33,9 @@ def register(subparsers: Any) -> None:
         choices=["process", "thread"],
         help="one forked process per slot (default) or threads",
     )
-    p.add_argument("--threads", type=int, metavar="N", help="torch CPU threads per slot")
+    p.add_argument(
+        "--threads", type=int, metavar="N", help="CPU threads per slot (torch and numba kernels)"
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log every task")
     p.set_defaults(func=run)
 

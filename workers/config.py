@@ -60,7 +60,10 @@ class WorkerConfig(BaseSettings):
     )
     device: str = Field(default="auto", description="torch device of training and inference")
     threads: int | None = Field(
-        default=None, ge=1, description="torch CPU threads per slot; None = cores / concurrency"
+        default=None,
+        ge=1,
+        description="CPU threads per slot (torch's and the numba kernels'); None = cores / "
+        "concurrency, so slots running at once do not oversubscribe the cores",
     )
     heartbeat_s: float = Field(default=5.0, gt=0, description="how often running jobs heartbeat")
     stale_after_s: float = Field(
@@ -86,5 +89,5 @@ class WorkerConfig(BaseSettings):
         default=0.5, gt=0, le=1, description="a region this much inside a kept item is not raised"
     )
 
-    def torch_threads(self, cores: int) -> int:
+    def slot_threads(self, cores: int) -> int:
         return self.threads or max(1, cores // self.concurrency)

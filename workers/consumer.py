@@ -84,6 +84,7 @@ def _init_slot(huey: Huey, config: WorkerConfig, consumer_pid: int) -> None:
     if config.worker_type == "process" and os.getpid() != consumer_pid:
         _die_with_parent(consumer_pid)
         signal.signal(signal.SIGTERM, partial(_on_sigterm, huey))
+    import numba
     import torch
 
     import models.infer
@@ -91,8 +92,17 @@ def _init_slot(huey: Huey, config: WorkerConfig, consumer_pid: int) -> None:
 
     from . import pointclouds, predicting, training, versions  # noqa: F401
 
-    torch.set_num_threads(config.torch_threads(os.cpu_count() or 1))
-    log.info("slot ready: torch %s, %d thread(s)", torch.__version__, torch.get_num_threads())
+    threads = config.slot_threads(os.cpu_count() or 1)
+    torch.set_num_threads(threads)
+    # numba's OpenMP threads spin while they wait: two slots with a thread per core each would
+    # take turns on the cores instead of sharing them (ingest throughput did not grow with slots)
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+    log.info(
+        "slot ready: torch %s, %d torch / %d numba thread(s)",
+        torch.__version__,
+        torch.get_num_threads(),
+        numba.get_num_threads(),
+    )
 
 
 def _take(ctx: WorkerContext, job_id: int) -> None:
