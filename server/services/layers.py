@@ -75,12 +75,6 @@ def _etag(*parts: str) -> str:
     return hashlib.sha256(":".join((*parts, RENDER_VERSION)).encode()).hexdigest()[:32]
 
 
-def _png(image: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
-
-
 def _npy(array: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(array), allow_pickle=False)
@@ -223,14 +217,14 @@ def thumbnail(session: Session, storage: Storage, *, scan: Scan, width: int) -> 
         with Image.open(source.path) as img:
             rgb = img.convert("RGB")
         height = max(1, round(rgb.height * width / rgb.width))
-        return _png(np.asarray(rgb.resize((width, height), Image.Resampling.BOX)))
+        return encode_png(np.asarray(rgb.resize((width, height), Image.Resampling.BOX)))
 
     return _cached(storage, _etag(source.etag, "thumb", str(width)), "image/png", make)
 
 
 def _cube_view(storage: Storage, blobs: dict[str, str], man: dict[str, Any]) -> FeatureCube:
     """The scan's feature cube, memory-mapped (a preview reads only its channels' pages)."""
-    data = storage.load_array(blobs[CUBE]) if CUBE in blobs else np.empty((0, 0, 0), np.float32)
+    data = storage.load_array(blobs[CUBE])
     valid = artefacts_service.valid_mask(storage, blobs.get(WINNER), data.shape[1:])
     return FeatureCube(data=data, channels=list(man["channels"]), valid=valid, manifest=man)
 
@@ -240,7 +234,7 @@ def _preview(storage: Storage, blobs: dict[str, str], man: dict[str, Any], name:
     cube on the first request and kept in the cache: ingest writes no previews."""
 
     def make() -> bytes:
-        counts = storage.load_array(blobs[DENSITY]) if DENSITY in blobs else None
+        counts = storage.load_array(blobs[DENSITY]) if name == "density" else None
         image, palette = preview_image(_cube_view(storage, blobs, man), name, counts)
         return encode_png(image, palette=palette)
 
@@ -252,7 +246,7 @@ def _ground_truth_png(storage: Storage, scan: Scan, labels_sha: str) -> Served:
 
     def make() -> bytes:
         schema = projects_service.class_schema(scan.project)
-        return _png(render_labels(_read_png(storage, labels_sha), schema.palette()))
+        return encode_png(render_labels(_read_png(storage, labels_sha), schema.palette()))
 
     return _cached(storage, _etag(labels_sha, "ground_truth"), "image/png", make)
 
@@ -266,7 +260,7 @@ def _render_map(storage: Storage, sha256: str, winner: str | None, cmap: str) ->
     def make() -> bytes:
         values = np.asarray(storage.load_array(sha256))
         valid = artefacts_service.valid_mask(storage, winner, values.shape)
-        return _png(render_map(values, valid, cmap=cmap))
+        return encode_png(render_map(values, valid, cmap=cmap))
 
     return _cached(storage, _etag(sha256, cmap), "image/png", make)
 
@@ -294,9 +288,11 @@ def _prediction_layer(
         values = np.asarray(storage.load_array(sha))
         valid = artefacts_service.valid_mask(storage, winner, values.shape[-2:])
         if name == "pseudo_label":
-            return _png(render_labels(values.astype(np.uint8), schema.palette(), void=schema.void))
+            return encode_png(
+                render_labels(values.astype(np.uint8), schema.palette(), void=schema.void)
+            )
         if name == "confidence":
-            return _png(render_map(values, valid, cmap="viridis", vmin=0.0, vmax=1.0))
-        return _png(render_uncertainty(values, valid, vmax=math.log(schema.num_classes)))
+            return encode_png(render_map(values, valid, cmap="viridis", vmin=0.0, vmax=1.0))
+        return encode_png(render_uncertainty(values, valid, vmax=math.log(schema.num_classes)))
 
     return _cached(storage, _etag(sha, name), "image/png", make)
